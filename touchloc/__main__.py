@@ -1,0 +1,5 @@
+import sys
+
+from touchloc.cli import main
+
+sys.exit(main())
