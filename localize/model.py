@@ -1,0 +1,151 @@
+"""RobotModel: a kinematic chain plus the surfaces a contact can touch.
+
+Links joined by fixed joints feel the same joints, so they are searched as one rigid *body*
+(DESIGN §3, surface hygiene) whose frame is the frame of its first link; each face remembers
+the sub-link it came from. Bodies fixed to the world feel no joint and are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from touchloc.localize.checks import as_vector
+from touchloc.localize.kinematics import forward_kinematics, wrench_to_torque
+from touchloc.localize.surface import (
+    SURFACES,
+    MeshReport,
+    face_normals,
+    link_meshes,
+    transform_triangles,
+    triangles,
+)
+from touchloc.localize.urdf import Chain, load_urdf
+
+
+@dataclass
+class Body:
+    """Links rigidly joined, with their surface in the body frame (the ``root`` link's frame).
+
+    triangles (F, 3, 3) m, normals (F, 3) outward unit, areas (F,) m², face_link (F,) index
+    into ``links``.
+    """
+
+    name: str
+    root: int
+    links: tuple[str, ...]
+    triangles: np.ndarray
+    normals: np.ndarray
+    areas: np.ndarray
+    face_link: np.ndarray
+    reports: list[MeshReport] = field(default_factory=list)
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.triangles.shape[0])
+
+
+@dataclass
+class RobotModel:
+    """Kinematics and contact surfaces of a robot, independent of any simulator."""
+
+    chain: Chain
+    bodies: list[Body]
+    surface: str
+    source: str = ""
+
+    @classmethod
+    def from_urdf(cls, path: str | Path, surface: str = "collision") -> RobotModel:
+        """Load a URDF whose moving links carry meshes; ``surface`` 'collision' or 'visual'.
+
+        Raises ``FileNotFoundError`` for a missing URDF or mesh file, ``ValueError`` for an
+        unknown surface option, a mesh that does not parse, or a URDF with no moving meshes.
+        """
+        if surface not in SURFACES:
+            raise ValueError(f"surface must be one of {SURFACES}, got {surface!r}")
+        urdf, chain = load_urdf(path)
+        X0 = forward_kinematics(chain, np.zeros(chain.n_joints))
+        # body root: nearest ancestor-or-self whose parent joint moves (or the tree root)
+        root_of = np.empty(chain.n_links, dtype=np.int64)
+        for i in range(chain.n_links):
+            p = chain.parent[i]
+            moving = chain.q_index[i] >= 0
+            root_of[i] = i if (p < 0 or moving) else root_of[p]
+        bodies: list[Body] = []
+        for r in np.unique(root_of):
+            if not chain.ancestors[r].any():
+                continue  # fixed to the world: no joint feels it
+            members = [i for i in range(chain.n_links) if root_of[i] == r]
+            X_BW = np.linalg.inv(X0[r])
+            tris, labels, reports = [], [], []
+            for k, i in enumerate(members):
+                name = chain.link_names[i]
+                meshes, files = link_meshes(urdf, name, surface)
+                rep = MeshReport(link=name, files=files)
+                T = triangles(meshes, rep)
+                reports.append(rep)
+                if len(T):
+                    tris.append(transform_triangles(X_BW @ X0[i], T))
+                    labels.append(np.full(len(T), k, dtype=np.int64))
+            if not tris:
+                continue
+            T = np.concatenate(tris)
+            n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+            area = 0.5 * np.linalg.norm(n, axis=1)
+            bodies.append(
+                Body(
+                    name=chain.link_names[r],
+                    root=int(r),
+                    links=tuple(chain.link_names[i] for i in members),
+                    triangles=T,
+                    normals=face_normals(T),
+                    areas=area,
+                    face_link=np.concatenate(labels),
+                    reports=reports,
+                )
+            )
+        if not bodies:
+            raise ValueError(
+                f"URDF {path} has no {surface} meshes on links moved by its joints: "
+                "nothing to localize on"
+            )
+        return cls(chain=chain, bodies=bodies, surface=surface, source=str(path))
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return self.chain.joint_names
+
+    @property
+    def n_joints(self) -> int:
+        return self.chain.n_joints
+
+    @property
+    def n_faces(self) -> int:
+        return sum(b.n_faces for b in self.bodies)
+
+    def body_index(self, link: str) -> int:
+        """Index of the body holding ``link``; ``ValueError`` naming the links otherwise."""
+        for k, b in enumerate(self.bodies):
+            if link in b.links:
+                return k
+        known = [lk for b in self.bodies for lk in b.links]
+        raise ValueError(f"unknown or static link {link!r}; links with surfaces are {known}")
+
+    def body_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Body poses ``X_WB`` (nb, 4, 4) and wrench-to-torque maps ``A`` (nb, n, 6) at ``q``."""
+        q = as_vector(q, "q", self.n_joints)
+        X = forward_kinematics(self.chain, q)
+        roots = [b.root for b in self.bodies]
+        X_WB = X[roots]
+        return X_WB, wrench_to_torque(self.chain, X)[roots]
+
+    def torque(self, q: np.ndarray, link: str, p_W: np.ndarray, f_W: np.ndarray) -> np.ndarray:
+        """Joint torques (n,) N·m of force ``f_W`` (3,) N at world point ``p_W`` (3,) m on ``link``."""
+        k = self.body_index(link)
+        X_WB, A = self.body_poses(q)
+        R, t = X_WB[k, :3, :3], X_WB[k, :3, 3]
+        f_B = R.T @ as_vector(f_W, "f_W", 3)
+        p_B = R.T @ (as_vector(p_W, "p_W", 3) - t)
+        return A[k] @ np.concatenate([f_B, np.cross(p_B, f_B)])
