@@ -1,0 +1,307 @@
+"""A fixed-base arm under torque control, with a computed-torque tracking controller.
+
+Joint vectors (``q``, ``qd``, torques) run over the URDF's *movable* joints in PyBullet's
+joint order, because ``calculateJacobian``/``calculateMassMatrix``/``calculateInverseDynamics``
+want every movable DoF (9 on pybullet_data's Panda with its fingers, 7 on our shipped copy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+from touchloc.envs.sim import Simulator
+
+_DEFAULT_OMEGA = 30.0  # rad/s, closed-loop bandwidth of the tracking controller
+_DEFAULT_ZETA = 1.0
+_LIMIT_MARGIN = 0.02  # rad (or m) kept between a tracking target and a joint's position limit
+
+
+def resolve_urdf(robot: str | Path) -> Path:
+    """Path of a URDF given a shipped robot name ('planar', 'curved', 'panda') or a path."""
+    from touchloc import meshes
+
+    if isinstance(robot, str) and robot in meshes.ROBOTS:
+        return meshes.urdf_path(robot)
+    path = Path(robot).expanduser()
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"URDF not found: {str(robot)!r} is neither a file nor a shipped robot "
+            f"({sorted(meshes.ROBOTS)})"
+        )
+    return path.resolve()
+
+
+def check_command(x: object, n: int, what: str) -> np.ndarray:
+    """``x`` as a finite float array of shape (n,); ``ValueError`` naming the problem."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what} must be numeric: {e}") from e
+    if a.ndim != 1 or a.shape[0] != n:
+        raise ValueError(f"{what} must have shape ({n},) (one per movable joint), got {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        raise ValueError(f"{what} has non-finite entries (NaN/inf) at joints {np.flatnonzero(bad)}")
+    return a
+
+
+@dataclass
+class PreStep:
+    """Arm state captured just before a physics step (what the step's contacts refer to).
+
+    ``q``, ``qd``: (n,) rad, rad/s. ``tau_cmd``: (n,) N·m sent for that step.
+    ``p_WL``: (n_links, 3) m and ``R_WL``: (n_links, 3, 3), URDF link frames L in world W,
+    indexed by PyBullet link index (filled only when the arm records link frames).
+    """
+
+    q: np.ndarray
+    qd: np.ndarray
+    tau_cmd: np.ndarray
+    p_WL: np.ndarray | None = None
+    R_WL: np.ndarray | None = None
+
+
+class Arm:
+    """A fixed-base URDF arm in a ``Simulator``, torque-controlled every substep.
+
+    ``robot`` is a shipped robot name or a URDF path. ``expected_dof`` (optional) makes a
+    URDF with a different number of movable joints a ``ValueError``. Links' linear/angular
+    and joint damping are zeroed so that the rigid-body model (mass matrix, inverse dynamics)
+    is the whole physics: any damping belongs in the commanded torque, where estimators see it.
+    """
+
+    def __init__(
+        self,
+        sim: Simulator,
+        robot: str | Path,
+        name: str = "arm",
+        base_position: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        base_orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+        expected_dof: int | None = None,
+        use_inertia_from_file: bool = True,
+        record_link_frames: bool = True,
+    ) -> None:
+        self.sim = sim
+        self.urdf = resolve_urdf(robot)
+        c = sim.client
+        self._c = c
+        flags = p.URDF_USE_INERTIA_FROM_FILE if use_inertia_from_file else 0
+        try:
+            self.id = c.loadURDF(
+                str(self.urdf), base_position, base_orientation, useFixedBase=True, flags=flags
+            )
+        except p.error as e:
+            raise ValueError(f"PyBullet could not load {self.urdf}: {e}") from e
+        sim.add_body(name, self.id)
+        self.name = name
+
+        n_joints = c.getNumJoints(self.id)
+        infos = [c.getJointInfo(self.id, j) for j in range(n_joints)]
+        self.base_name: str = c.getBodyInfo(self.id)[0].decode()
+        self.link_names: list[str] = [info[12].decode() for info in infos]  # by link index
+        self.joints = [j for j, info in enumerate(infos) if info[2] != p.JOINT_FIXED]
+        self.joint_names = [infos[j][1].decode() for j in self.joints]
+        self.dof = len(self.joints)
+        if self.dof == 0:
+            sim.remove_body(name)
+            raise ValueError(f"{self.urdf} has no movable joints")
+        if expected_dof is not None and self.dof != expected_dof:
+            sim.remove_body(name)
+            raise ValueError(
+                f"{self.urdf} has {self.dof} movable joints {self.joint_names}, "
+                f"expected {expected_dof}"
+            )
+        self.lower = np.array([infos[j][8] for j in self.joints], float)
+        self.upper = np.array([infos[j][9] for j in self.joints], float)
+        self.has_limits = self.lower < self.upper  # PyBullet marks unlimited as lower > upper
+        self.effort_limit = np.array([infos[j][10] for j in self.joints], float)
+        self.velocity_limit = np.array([infos[j][11] for j in self.joints], float)
+
+        for link in range(-1, n_joints):
+            c.changeDynamics(self.id, link, linearDamping=0.0, angularDamping=0.0)
+        for j in range(n_joints):
+            c.changeDynamics(self.id, j, jointDamping=0.0)
+        # The default velocity motors would fight any torque command; switch them off once.
+        c.setJointMotorControlArray(
+            self.id, self.joints, p.VELOCITY_CONTROL, forces=[0.0] * self.dof
+        )
+
+        lo = np.where(self.has_limits, self.lower, -np.inf)
+        hi = np.where(self.has_limits, self.upper, np.inf)
+        span = np.where(self.has_limits, self.upper - self.lower, 0.0)
+        self.home = np.clip(np.zeros(self.dof), lo + 0.25 * span, hi - 0.25 * span)
+
+        self.record_link_frames = record_link_frames
+        self.set_gains(_DEFAULT_OMEGA, _DEFAULT_ZETA)
+        self._tau_raw: np.ndarray | None = None
+        self._target = (self.home.copy(), np.zeros(self.dof), np.zeros(self.dof))
+        self.tau_cmd = np.zeros(self.dof)
+        self.pre: PreStep | None = None
+        sim.add_pre_step(self._pre_step)
+        self.reset(self.home)
+
+    # -- state ------------------------------------------------------------------------------
+    def reset(self, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        """Teleport to joint positions ``q`` (n,) rad, velocities ``qd`` (n,) rad/s; hold there."""
+        q = check_command(q, self.dof, "q")
+        qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "qd")
+        for j, qj, vj in zip(self.joints, q, qd, strict=True):
+            self._c.resetJointState(self.id, j, float(qj), float(vj))
+        self.pre = None
+        self.hold(q)
+
+    @property
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (n,) rad and velocities (n,) rad/s."""
+        states = self._c.getJointStates(self.id, self.joints)
+        return (
+            np.array([s[0] for s in states], float),
+            np.array([s[1] for s in states], float),
+        )
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint positions (n,) rad."""
+        return self.state[0]
+
+    @property
+    def qd(self) -> np.ndarray:
+        """Joint velocities (n,) rad/s."""
+        return self.state[1]
+
+    def link_index(self, link: str | int) -> int:
+        """PyBullet link index of a link name (or pass an index through; -1 is the base)."""
+        if isinstance(link, int | np.integer):
+            return int(link)
+        if link == self.base_name:
+            return -1
+        try:
+            return self.link_names.index(link)
+        except ValueError:
+            raise KeyError(f"no link {link!r}; links are {self.link_names}") from None
+
+    def link_name(self, index: int) -> str:
+        """Name of PyBullet link ``index`` (-1: the base link)."""
+        return self.base_name if index < 0 else self.link_names[index]
+
+    def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """URDF link frames now: ``p_WL`` (n_links, 3) m, ``R_WL`` (n_links, 3, 3)."""
+        n = len(self.link_names)
+        states = self._c.getLinkStates(self.id, list(range(n)), computeForwardKinematics=True)
+        p_WL = np.array([s[4] for s in states], float)
+        R_WL = np.array([self._c.getMatrixFromQuaternion(s[5]) for s in states], float)
+        return p_WL, R_WL.reshape(n, 3, 3)
+
+    def base_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """URDF base-link frame: ``p_WB`` (3,) m, ``R_WB`` (3, 3)."""
+        pos, orn = self._c.getBasePositionAndOrientation(self.id)
+        # getBasePositionAndOrientation reports the base's inertial frame; undo its offset.
+        dyn = self._c.getDynamicsInfo(self.id, -1)
+        inv_pos, inv_orn = self._c.invertTransform(dyn[3], dyn[4])
+        pos, orn = self._c.multiplyTransforms(pos, orn, inv_pos, inv_orn)
+        return np.array(pos), np.array(self._c.getMatrixFromQuaternion(orn)).reshape(3, 3)
+
+    # -- model (PyBullet's own rigid-body model of this arm) --------------------------------
+    def mass_matrix(self, q: np.ndarray | None = None) -> np.ndarray:
+        """Joint-space mass matrix M(q) (n, n) kg·m²."""
+        q = self.q if q is None else q
+        return np.array(self._c.calculateMassMatrix(self.id, list(map(float, q))), float)
+
+    def inverse_dynamics(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """``M(q) qdd + C(q, qd) qd + g(q)`` (n,) N·m."""
+        return np.array(
+            self._c.calculateInverseDynamics(
+                self.id, list(map(float, q)), list(map(float, qd)), list(map(float, qdd))
+            ),
+            float,
+        )
+
+    def bias_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``h = C(q, qd) qd + g(q)`` (n,) N·m."""
+        return self.inverse_dynamics(q, qd, np.zeros(self.dof))
+
+    def gravity_torque(self, q: np.ndarray) -> np.ndarray:
+        """``g(q)`` (n,) N·m."""
+        z = np.zeros(self.dof)
+        return self.inverse_dynamics(q, z, z)
+
+    def point_jacobian(
+        self, link: str | int, p_LP: np.ndarray, q: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Translational Jacobian (3, n) of point P fixed in link L, ``p_LP`` in the URDF link
+        frame (m), at ``q`` (default: now). Zero for the base link."""
+        li = self.link_index(link)
+        if li < 0:
+            return np.zeros((3, self.dof))
+        q = self.q if q is None else q
+        z = [0.0] * self.dof
+        jac_t, _ = self._c.calculateJacobian(
+            self.id, li, list(map(float, p_LP)), list(map(float, q)), z, z
+        )
+        return np.array(jac_t, float)
+
+    # -- commands ---------------------------------------------------------------------------
+    def set_gains(self, omega: float, zeta: float = 1.0) -> None:
+        """Tracking-error dynamics ``ë + 2ζω ė + ω² e = 0`` (ω rad/s)."""
+        if not (np.isfinite(omega) and omega > 0 and np.isfinite(zeta) and zeta > 0):
+            raise ValueError(f"gains must be positive and finite, got omega={omega}, zeta={zeta}")
+        if omega * self.sim.timestep > 0.5:
+            raise ValueError(f"omega={omega} rad/s is too stiff for a {self.sim.timestep} s step")
+        self.kp = float(omega) ** 2
+        self.kd = 2.0 * float(zeta) * float(omega)
+
+    def set_torque(self, tau: np.ndarray) -> None:
+        """Apply raw joint torques ``tau`` (n,) N·m from now on (clipped to effort limits)."""
+        self._tau_raw = check_command(tau, self.dof, "torque command")
+
+    def set_target(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray | None = None,
+        qdd: np.ndarray | None = None,
+    ) -> None:
+        """Track ``q`` (n,) rad, ``qd`` (n,) rad/s, ``qdd`` (n,) rad/s² by computed torque.
+
+        Targets are clipped inside position limits and velocity limits before use.
+        """
+        q = check_command(q, self.dof, "target q")
+        qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "target qd")
+        qdd = np.zeros(self.dof) if qdd is None else check_command(qdd, self.dof, "target qdd")
+        lo = np.where(self.has_limits, self.lower + _LIMIT_MARGIN, -np.inf)
+        hi = np.where(self.has_limits, self.upper - _LIMIT_MARGIN, np.inf)
+        vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
+        self._target = (np.clip(q, lo, hi), np.clip(qd, -vmax, vmax), qdd)
+        self._tau_raw = None
+
+    def hold(self, q: np.ndarray | None = None) -> None:
+        """Hold position ``q`` (default: where the arm is)."""
+        self.set_target(self.q if q is None else q)
+
+    def control_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """Torque (n,) N·m the current command asks for at state (q, qd), limits enforced."""
+        if self._tau_raw is not None:
+            tau = self._tau_raw
+        else:
+            q_d, qd_d, qdd_d = self._target
+            a = qdd_d + self.kp * (q_d - q) + self.kd * (qd_d - qd)
+            # Do not accelerate past a velocity limit within the next step.
+            vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
+            dt = self.sim.timestep
+            a = np.clip(a, (-vmax - qd) / dt, (vmax - qd) / dt)
+            tau = self.inverse_dynamics(q, qd, a)
+        emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
+        return np.clip(tau, -emax, emax)
+
+    def _pre_step(self) -> None:
+        q, qd = self.state
+        tau = self.control_torque(q, qd)
+        # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep.
+        self._c.setJointMotorControlArray(self.id, self.joints, p.TORQUE_CONTROL, forces=tau)
+        self.tau_cmd = tau
+        p_WL = R_WL = None
+        if self.record_link_frames:
+            p_WL, R_WL = self.link_frames()
+        self.pre = PreStep(q=q, qd=qd, tau_cmd=tau, p_WL=p_WL, R_WL=R_WL)

@@ -1,0 +1,111 @@
+"""Ground truth: the arm's contacts in the last physics step and their exact joint torque.
+
+PyBullet reports a step's contacts after ``stepSimulation``, but they were found, and their
+forces act, at the pose *before* the step; so the torque ``Σ Jᵀ f`` uses the arm's
+``PreStep`` (``q`` and link frames recorded by ``Arm`` just before stepping).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from touchloc.envs.arm import Arm
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact point of the arm with another body, during the last step.
+
+    ``link``: arm link name; ``link_index``: PyBullet index (-1 base).
+    ``p_WC``: (3,) m, contact point on the arm's surface, in world.
+    ``p_LC``: (3,) m, the same point in the URDF link frame L (pose before the step).
+    ``normal_W``: (3,) unit, the arm's outward surface normal (points from the arm into the
+    other body), so the normal force on the arm is ``-normal_force * normal_W``.
+    ``f_W``: (3,) N, total force the other body exerts on the arm (normal + both friction
+    directions). ``other``: PyBullet id of the other body, ``other_link`` its link index.
+    """
+
+    link: str
+    link_index: int
+    p_WC: np.ndarray
+    p_LC: np.ndarray
+    normal_W: np.ndarray
+    f_W: np.ndarray
+    normal_force: float
+    distance: float
+    other: int
+    other_link: int
+
+
+def contacts(arm: Arm, include_inactive: bool = False) -> list[Contact]:
+    """Every contact between ``arm`` and other bodies in the step just taken.
+
+    PyBullet also lists points found within its collision margin that carried no force;
+    they are dropped unless ``include_inactive``.
+    """
+    if arm.pre is None or arm.pre.p_WL is None:
+        raise RuntimeError(
+            "no pre-step state: step the simulator first (with record_link_frames=True)"
+        )
+    c = arm.sim.client
+    out: list[Contact] = []
+    # getContactPoints(bodyA=arm) also lists pairs where PyBullet stored the arm as B, so
+    # check each point and flip to the arm's side when needed.
+    for cp in c.getContactPoints(bodyA=arm.id):
+        a_is_arm = cp[1] == arm.id
+        if cp[1] == cp[2]:
+            continue  # self-contact: internal force, no net joint torque from outside
+        link_index = cp[3] if a_is_arm else cp[4]
+        p_WC = np.array(cp[5] if a_is_arm else cp[6], float)
+        n_BA = np.array(cp[7], float)  # contactNormalOnB: points from B towards A
+        # Bullet applies +λ n, +λ1 d1, +λ2 d2 to body A and the opposite to B.
+        f_A = cp[9] * n_BA + cp[10] * np.array(cp[11], float) + cp[12] * np.array(cp[13], float)
+        if not include_inactive and not f_A.any():
+            continue
+        sign = 1.0 if a_is_arm else -1.0
+        f_W = sign * f_A
+        normal_W = -sign * n_BA
+        if link_index >= 0:
+            p_WL = arm.pre.p_WL[link_index]
+            R_WL = arm.pre.R_WL[link_index]
+        else:
+            p_WL, R_WL = arm.base_frame()
+        p_LC = R_WL.T @ (p_WC - p_WL)
+        out.append(
+            Contact(
+                link=arm.link_name(link_index),
+                link_index=int(link_index),
+                p_WC=p_WC,
+                p_LC=p_LC,
+                normal_W=normal_W,
+                f_W=f_W,
+                normal_force=float(cp[9]),
+                distance=float(cp[8]),
+                other=int(cp[2] if a_is_arm else cp[1]),
+                other_link=int(cp[4] if a_is_arm else cp[3]),
+            )
+        )
+    return out
+
+
+def contact_torque(arm: Arm, points: list[Contact]) -> np.ndarray:
+    """Exact external joint torque ``Σ J_p(q)ᵀ f_W`` (n,) N·m at the pre-step pose."""
+    tau = np.zeros(arm.dof)
+    if not points:
+        return tau
+    q = arm.pre.q
+    for pt in points:
+        if pt.link_index < 0:
+            continue  # fixed base: joints feel nothing
+        tau += arm.point_jacobian(pt.link_index, pt.p_LC, q).T @ pt.f_W
+    return tau
+
+
+def dynamics_residual(arm: Arm) -> np.ndarray:
+    """``M q̈ + h − τ_cmd`` (n,) N·m over the step just taken: the external torque implied by
+    the motion, with ``q̈ = (q̇⁺ − q̇)/dt`` (PyBullet integrates semi-implicit Euler, so this is
+    the acceleration it used, evaluated at the pre-step state)."""
+    pre = arm.pre
+    qdd = (arm.qd - pre.qd) / arm.sim.timestep
+    return arm.inverse_dynamics(pre.q, pre.qd, qdd) - pre.tau_cmd

@@ -1,0 +1,209 @@
+"""Estimates of the disturbance torque τ_d, and a joint-torque sensor model on top.
+
+``MomentumObserver`` is the generalized-momentum observer (De Luca; Haddadin et al., T-RO
+2017): with ``p = M(q) q̇`` and ``ṗ = τ_cmd + τ_ext + C(q, q̇)ᵀ q̇ − g(q)``, the residual
+
+    r = K_O ( p − p₀ − ∫ (τ_cmd + Cᵀq̇ − g + r) dt )
+
+obeys ``ṙ = K_O (τ_ext − r)``: a first-order filter of the true external torque, with no
+acceleration measurement. The Coriolis term needs care: ``Cᵀq̇`` is not the ``C q̇`` inside
+``h = C q̇ + g`` that inverse dynamics returns; with ``Ṁ = C + Cᵀ`` the integrand is
+``τ_cmd − h + Ṁ q̇ + r``, and ``∫ Ṁ q̇ dt`` over one step is taken as ``(M⁺ − M) q̇⁺``. That is
+exact for PyBullet's semi-implicit Euler (``M (q̇⁺ − q̇) = dt (τ − h)``), so the discrete
+residual is exactly ``r⁺ = r + K_O dt (τ_ext − r)``; the model terms are PyBullet's own mass
+matrix and inverse dynamics (two calls per step).
+
+``ExactEstimator`` returns ``Σ Jᵀ f`` from the simulator's contacts, for oracle experiments.
+``TorqueSensor`` adds white noise, a per-episode bias (tared at episode start), first-order
+lag and quantization; ``PRESETS`` holds ``ideal`` and ``panda``, each with the ``noise_std`` the
+detector and localizer should assume (see ``SensorSpec.noise_std``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from touchloc.envs.arm import Arm
+from touchloc.envs.contacts import contact_torque, contacts
+
+DEFAULT_GAIN = 100.0  # 1/s: 10 ms time constant, settles (e^-5) in 50 ms
+
+
+class MomentumObserver:
+    """Discrete generalized-momentum observer of τ_ext (n,) N·m, gain ``gain`` = K_O in 1/s.
+
+    Call ``reset()`` whenever the arm was teleported, then ``update()`` after every physics
+    step; each update returns the current estimate.
+    """
+
+    def __init__(self, arm: Arm, gain: float = DEFAULT_GAIN) -> None:
+        dt = arm.sim.timestep
+        if not (np.isfinite(gain) and 0.0 < gain * dt < 1.0):
+            raise ValueError(f"gain K_O must satisfy 0 < K_O·dt < 1, got K_O={gain}, dt={dt}")
+        self.arm = arm
+        self.gain = float(gain)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over from the arm's current state with a zero estimate."""
+        q, qd = self.arm.state
+        self._M = self.arm.mass_matrix(q)
+        self._h = self.arm.bias_torque(q, qd)
+        self._p0 = self._M @ qd
+        self._integral = np.zeros(self.arm.dof)
+        self.estimate = np.zeros(self.arm.dof)
+        self._step = self.arm.sim.n_steps
+
+    def update(self) -> np.ndarray:
+        """Advance over the physics step just taken; returns the estimate (n,) N·m."""
+        arm = self.arm
+        if arm.sim.n_steps != self._step + 1:
+            raise RuntimeError(
+                f"observer must be updated after every single step (last update at step "
+                f"{self._step}, simulator at {arm.sim.n_steps}); call reset() after jumps"
+            )
+        self._step = arm.sim.n_steps
+        q, qd = arm.state
+        M = arm.mass_matrix(q)
+        dt = arm.sim.timestep
+        self._integral += dt * (arm.tau_cmd - self._h + self.estimate) + (M - self._M) @ qd
+        self.estimate = self.gain * (M @ qd - self._p0 - self._integral)
+        self._M = M
+        self._h = arm.bias_torque(q, qd)
+        return self.estimate
+
+
+class ExactEstimator:
+    """Oracle: the exact ``Σ Jᵀ f`` (n,) N·m of the last step's contacts."""
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm
+        self.estimate = np.zeros(arm.dof)
+
+    def reset(self) -> None:
+        self.estimate = np.zeros(self.arm.dof)
+
+    def update(self) -> np.ndarray:
+        self.estimate = contact_torque(self.arm, contacts(self.arm))
+        return self.estimate
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Joint-torque sensing errors, per joint, all in N·m (``lag`` in s).
+
+    ``noise_rms``: white noise; ``bias_std``: std of a constant bias drawn per episode;
+    ``lag``: first-order time constant (0: none); ``quantum``: resolution (0: none);
+    ``tare_steps``: steps averaged at episode start and subtracted (0: no taring).
+    """
+
+    noise_rms: float = 0.0
+    bias_std: float = 0.0
+    lag: float = 0.0
+    quantum: float = 0.0
+    tare_steps: int = 0
+    noise_floor: float = 1e-3  # N·m, smallest noise_std ever assumed (numerical slack)
+    margin: float = 2.0  # noise_std = margin × the RMS error of a reading
+
+    @property
+    def reading_rms(self) -> float:
+        """RMS error (N·m) of one reading at rest without contact.
+
+        White noise, plus the quantization's uniform error (Δ²/12); plus, without taring, the
+        bias; with taring, the tare's own error (noise averaged over ``tare_steps``).
+        """
+        var = self.noise_rms**2 + self.quantum**2 / 12.0
+        if self.tare_steps > 0:
+            var += self.noise_rms**2 / self.tare_steps
+        else:
+            var += self.bias_std**2
+        return float(np.sqrt(var))
+
+    @property
+    def noise_std(self) -> float:
+        """Per-joint std (N·m) that detection and localization should assume: ``margin`` times
+        ``reading_rms`` (never below ``noise_floor``). With margin 2 the chi-square statistic
+        of pure sensor noise is a quarter of its nominal value, so false alarms at the default
+        rate are practically impossible, while leaving room for errors the sensor model does
+        not have (model error of a real robot, slow drift after the tare)."""
+        return max(self.noise_floor, self.margin * self.reading_rms)
+
+
+PRESETS: dict[str, SensorSpec] = {
+    "ideal": SensorSpec(),
+    # Franka Panda: ~0.005 N·m RMS joint-torque noise, ~0.15 N·m accuracy (bias), 1 kHz.
+    "panda": SensorSpec(noise_rms=0.005, bias_std=0.15, lag=0.001, quantum=1e-3, tare_steps=100),
+}
+
+
+def sensor_spec(preset: str | SensorSpec) -> SensorSpec:
+    """A ``SensorSpec`` from a preset name ('ideal', 'panda') or a spec."""
+    if isinstance(preset, SensorSpec):
+        return preset
+    try:
+        return PRESETS[preset]
+    except KeyError:
+        raise ValueError(
+            f"unknown sensor preset {preset!r}; presets are {sorted(PRESETS)}"
+        ) from None
+
+
+class TorqueSensor:
+    """Turns a τ_d estimate into what a joint-torque sensor stack would report.
+
+    ``reading = Q(lag(τ + b) + w) − offset``: bias b drawn per episode, first-order lag,
+    white noise w, quantization Q, and the tare ``offset`` (mean of the first ``tare_steps``
+    raw readings after ``reset``; 0 until then — check ``ready``). Seeded by ``rng``.
+    """
+
+    def __init__(
+        self,
+        dof: int,
+        preset: str | SensorSpec = "ideal",
+        rng: np.random.Generator | int | None = None,
+        dt: float = 1e-3,
+    ) -> None:
+        self.spec = sensor_spec(preset)
+        self.dof = int(dof)
+        self.dt = float(dt)
+        self.rng = np.random.default_rng(rng)
+        self.reset()
+
+    @property
+    def noise_std(self) -> float:
+        """N·m per joint to pass to ``detect``/``Localizer`` (see ``SensorSpec.noise_std``)."""
+        return self.spec.noise_std
+
+    @property
+    def ready(self) -> bool:
+        """True once the tare is done (always, without taring)."""
+        return self._tare_left == 0
+
+    def reset(self, rng: np.random.Generator | int | None = None) -> None:
+        """New episode: draw a new bias, clear the lag, start taring."""
+        if rng is not None:
+            self.rng = np.random.default_rng(rng)
+        self.bias = self.rng.normal(0.0, self.spec.bias_std, self.dof)
+        self._lagged: np.ndarray | None = None
+        self.offset = np.zeros(self.dof)
+        self._tare_left = self.spec.tare_steps
+        self._tare_sum = np.zeros(self.dof)
+
+    def read(self, tau: np.ndarray) -> np.ndarray:
+        """One reading (n,) N·m of the true/estimated torque ``tau`` (n,) N·m."""
+        s = self.spec
+        x = np.asarray(tau, float) + self.bias
+        if self._lagged is None or s.lag <= 0.0:
+            self._lagged = x.copy()
+        else:
+            self._lagged += (1.0 - np.exp(-self.dt / s.lag)) * (x - self._lagged)
+        raw = self._lagged + self.rng.normal(0.0, s.noise_rms, self.dof)
+        if s.quantum > 0.0:
+            raw = np.round(raw / s.quantum) * s.quantum
+        if self._tare_left > 0:
+            self._tare_sum += raw
+            self._tare_left -= 1
+            if self._tare_left == 0:
+                self.offset = self._tare_sum / s.tare_steps
+        return raw - self.offset

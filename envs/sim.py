@@ -1,0 +1,119 @@
+"""PyBullet facade: one physics client per instance, bodies by name, 1 kHz stepping.
+
+Every PyBullet call goes through ``self.client`` (a ``BulletClient``), which passes this
+instance's client id, so two ``Simulator`` objects in one process never share state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import pybullet as p
+from pybullet_utils import bullet_client
+
+TIMESTEP = 1e-3  # s; every estimator and the ground truth assume one fixed step
+
+
+class Simulator:
+    """One PyBullet world. ``DIRECT`` (headless) unless ``gui=True``.
+
+    Hooks registered with ``add_pre_step`` / ``add_post_step`` run around every physics
+    substep, which is how the arm re-sends its torque command each step (PyBullet forgets
+    a ``TORQUE_CONTROL`` command after one ``stepSimulation``).
+    """
+
+    def __init__(
+        self,
+        gui: bool = False,
+        timestep: float = TIMESTEP,
+        gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
+    ) -> None:
+        if not timestep > 0.0:
+            raise ValueError(f"timestep must be positive, got {timestep}")
+        self.client = bullet_client.BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
+        self.timestep = float(timestep)
+        self.gravity = tuple(float(g) for g in gravity)
+        self.client.setTimeStep(self.timestep)
+        self.client.setGravity(*self.gravity)
+        self.bodies: dict[str, int] = {}
+        self.time = 0.0  # s of simulated time since construction
+        self.n_steps = 0
+        self._pre: list[Callable[[], None]] = []
+        self._post: list[Callable[[], None]] = []
+        self._closed = False
+
+    # -- bodies -----------------------------------------------------------------------------
+    def add_body(self, name: str, body_id: int) -> int:
+        """Register ``body_id`` under ``name`` (unique); returns the id."""
+        if name in self.bodies:
+            raise ValueError(f"a body named {name!r} already exists")
+        self.bodies[name] = int(body_id)
+        return int(body_id)
+
+    def body(self, name: str) -> int:
+        """PyBullet id of the body called ``name``."""
+        try:
+            return self.bodies[name]
+        except KeyError:
+            raise KeyError(f"no body named {name!r}; bodies are {sorted(self.bodies)}") from None
+
+    def body_name(self, body_id: int) -> str:
+        """Name under which ``body_id`` was registered (or ``body<id>`` if unnamed)."""
+        for name, i in self.bodies.items():
+            if i == body_id:
+                return name
+        return f"body{body_id}"
+
+    def remove_body(self, name: str) -> None:
+        """Delete the body ``name`` from the world."""
+        self.client.removeBody(self.bodies.pop(name))
+
+    # -- stepping ---------------------------------------------------------------------------
+    def add_pre_step(self, fn: Callable[[], None]) -> None:
+        """Run ``fn()`` before every physics substep."""
+        self._pre.append(fn)
+
+    def add_post_step(self, fn: Callable[[], None]) -> None:
+        """Run ``fn()`` after every physics substep."""
+        self._post.append(fn)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps of ``timestep`` seconds each."""
+        if self._closed:
+            raise RuntimeError("simulator is closed")
+        for _ in range(int(n)):
+            for fn in self._pre:
+                fn()
+            self.client.stepSimulation()
+            self.time += self.timestep
+            self.n_steps += 1
+            for fn in self._post:
+                fn()
+
+    # -- lifetime ---------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Disconnect; safe to call more than once."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.client.disconnect()
+        except p.error:
+            pass  # already disconnected (e.g. GUI window closed by the user)
+        self.bodies.clear()
+        self._pre.clear()
+        self._post.clear()
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        # BulletClient disconnects in its own __del__; just mark ourselves closed.
+        self._closed = True
