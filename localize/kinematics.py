@@ -45,9 +45,9 @@ def forward_kinematics(chain: Chain, q: np.ndarray) -> np.ndarray:
 def joint_axes(chain: Chain, X_WL: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World joint axes ``z_W`` (..., n, 3) and joint origins ``o_W`` (..., n, 3)."""
     c = chain.child_of_joint
-    R = X_WL[..., c, :3, :3]
-    z_W = np.einsum("...ij,...j->...i", R, chain.axis_J[c])
-    o_W = X_WL[..., c, :3, 3]
+    Xc = np.take(X_WL, c, axis=-3)  # (..., n, 4, 4)
+    z_W = np.einsum("...ij,...j->...i", Xc[..., :3, :3], chain.axis_J[c])
+    o_W = Xc[..., :3, 3]
     return z_W, o_W
 
 
