@@ -170,7 +170,7 @@ class Localizer:
         best_r2 = all_r2[order[0]]
         # exact ties: the same wrench explained by faces further along its line of action.
         # The contact is where the line enters the surface first (DESIGN §3).
-        band = best_r2 + 1e-9 * max(stat, 1e-300) + 1e-12
+        band = best_r2 + 1e-11 * max(stat, 1e-300) + 1e-15
         n_tie = int(np.searchsorted(all_r2[order], band, side="right"))
         top = list(order[: max(self.n_hypotheses, n_tie)])
         hyps = [self._hypothesis(owner[i], local[i], fits, X_WB, all_r2[i]) for i in top]
