@@ -34,6 +34,24 @@ def resolve_urdf(robot: str | Path) -> Path:
     return path.resolve()
 
 
+def _alpha_range(
+    c0: np.ndarray, c1: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> tuple[float, float]:
+    """Interval of α in [0, 1] with ``lo <= c0 + α c1 <= hi`` for every entry (may be empty)."""
+    a_lo, a_hi = 0.0, 1.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = (lo - c0) / c1
+        t2 = (hi - c0) / c1
+    for c, x, y, l_, h_, c0_ in zip(c1, t1, t2, lo, hi, c0, strict=True):
+        if c == 0.0:
+            if not l_ <= c0_ <= h_:
+                return 1.0, 0.0
+            continue
+        x, y = (x, y) if c > 0 else (y, x)
+        a_lo, a_hi = max(a_lo, x), min(a_hi, y)
+    return a_lo, a_hi
+
+
 def check_command(x: object, n: int, what: str) -> np.ndarray:
     """``x`` as a finite float array of shape (n,); ``ValueError`` naming the problem."""
     try:
@@ -119,6 +137,23 @@ class Arm:
         self.has_limits = self.lower < self.upper  # PyBullet marks unlimited as lower > upper
         self.effort_limit = np.array([infos[j][10] for j in self.joints], float)
         self.velocity_limit = np.array([infos[j][11] for j in self.joints], float)
+
+        # Joint axes in their child's URDF link frame: PyBullet reports them in the child's
+        # inertial frame, rotated by the inertial orientation.
+        self._axis_L = []
+        for j in self.joints:
+            R_LI = np.array(c.getMatrixFromQuaternion(c.getDynamicsInfo(self.id, j)[4]))
+            self._axis_L.append(R_LI.reshape(3, 3) @ np.array(infos[j][13], float))
+        self._prismatic = [infos[j][2] == p.JOINT_PRISMATIC for j in self.joints]
+        dof_of = {j: i for i, j in enumerate(self.joints)}
+        self._chain: list[list[int]] = []  # per link: dof indices of the joints that move it
+        for link in range(n_joints):
+            chain, k = [], link
+            while k >= 0:
+                if k in dof_of:
+                    chain.append(dof_of[k])
+                k = infos[k][16]  # parent link index
+            self._chain.append(sorted(chain))
 
         for link in range(-1, n_joints):
             c.changeDynamics(self.id, link, linearDamping=0.0, angularDamping=0.0)
@@ -229,19 +264,31 @@ class Arm:
         return self.inverse_dynamics(q, z, z)
 
     def point_jacobian(
-        self, link: str | int, p_LP: np.ndarray, q: np.ndarray | None = None
+        self,
+        link: str | int,
+        p_LP: np.ndarray,
+        frames: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
-        """Translational Jacobian (3, n) of point P fixed in link L, ``p_LP`` in the URDF link
-        frame (m), at ``q`` (default: now). Zero for the base link."""
+        """Translational Jacobian (3, n) of point P fixed in link L, ``p_LP`` (3,) m in the
+        URDF link frame, given link ``frames`` = (p_WL, R_WL) from ``link_frames()`` (default:
+        now). Column i is ``z_i × (p_WP − o_i)`` (revolute) or ``z_i`` (prismatic) for the
+        joints between the base and L; zero for the base link.
+
+        Not ``calculateJacobian``: PyBullet 3.2.7 returns wrong Jacobians for links whose
+        URDF inertia has off-diagonal terms (rotated principal axes, e.g. our Panda), although
+        its mass matrix and inverse dynamics stay consistent with the simulation.
+        """
         li = self.link_index(link)
+        J = np.zeros((3, self.dof))
         if li < 0:
-            return np.zeros((3, self.dof))
-        q = self.q if q is None else q
-        z = [0.0] * self.dof
-        jac_t, _ = self._c.calculateJacobian(
-            self.id, li, list(map(float, p_LP)), list(map(float, q)), z, z
-        )
-        return np.array(jac_t, float)
+            return J
+        p_WL, R_WL = self.link_frames() if frames is None else frames
+        p_WP = R_WL[li] @ np.asarray(p_LP, float) + p_WL[li]
+        for i in self._chain[li]:
+            child = self.joints[i]
+            z_W = R_WL[child] @ self._axis_L[i]  # joint frame = child's URDF link frame
+            J[:, i] = z_W if self._prismatic[i] else np.cross(z_W, p_WP - p_WL[child])
+        return J
 
     # -- commands ---------------------------------------------------------------------------
     def set_gains(self, omega: float, zeta: float = 1.0) -> None:
@@ -281,19 +328,28 @@ class Arm:
         self.set_target(self.q if q is None else q)
 
     def control_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """Torque (n,) N·m the current command asks for at state (q, qd), limits enforced."""
-        if self._tau_raw is not None:
-            tau = self._tau_raw
-        else:
-            q_d, qd_d, qdd_d = self._target
-            a = qdd_d + self.kp * (q_d - q) + self.kd * (qd_d - qd)
-            # Do not accelerate past a velocity limit within the next step.
-            vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
-            dt = self.sim.timestep
-            a = np.clip(a, (-vmax - qd) / dt, (vmax - qd) / dt)
-            tau = self.inverse_dynamics(q, qd, a)
+        """Torque (n,) N·m the current command asks for at state (q, qd), limits enforced.
+
+        Tracking: ``τ = M (q̈_d + α a_pd) + h`` with the PD acceleration ``a_pd`` scaled by one
+        ``α ∈ [0, 1]``, the largest that keeps every torque within its effort limit and every
+        velocity after the step within its limit. Scaling the whole vector (instead of
+        clipping joints one by one) keeps the joints decoupled, so saturating one joint
+        does not fling the light distal ones.
+        """
         emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
-        return np.clip(tau, -emax, emax)
+        if self._tau_raw is not None:
+            return np.clip(self._tau_raw, -emax, emax)
+        q_d, qd_d, qdd_d = self._target
+        a_pd = self.kp * (q_d - q) + self.kd * (qd_d - qd)
+        tau0 = self.inverse_dynamics(q, qd, qdd_d)
+        m = self.inverse_dynamics(q, qd, qdd_d + a_pd) - tau0  # = M a_pd
+        vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
+        dt = self.sim.timestep
+        a_lo, a_hi = _alpha_range(tau0, m, -emax, emax)
+        v_lo, v_hi = _alpha_range(qd + dt * qdd_d, dt * a_pd, -vmax, vmax)
+        lo, hi = max(a_lo, v_lo), min(a_hi, v_hi)
+        alpha = hi if lo <= hi else a_hi if a_lo <= a_hi else 0.0
+        return np.clip(tau0 + alpha * m, -emax, emax)
 
     def _pre_step(self) -> None:
         q, qd = self.state

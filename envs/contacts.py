@@ -94,11 +94,11 @@ def contact_torque(arm: Arm, points: list[Contact]) -> np.ndarray:
     tau = np.zeros(arm.dof)
     if not points:
         return tau
-    q = arm.pre.q
+    frames = (arm.pre.p_WL, arm.pre.R_WL)
     for pt in points:
         if pt.link_index < 0:
             continue  # fixed base: joints feel nothing
-        tau += arm.point_jacobian(pt.link_index, pt.p_LC, q).T @ pt.f_W
+        tau += arm.point_jacobian(pt.link_index, pt.p_LC, frames).T @ pt.f_W
     return tau
 
 

@@ -220,9 +220,7 @@ def clearance(
             dreq = fcl.DistanceRequest(enable_nearest_points=True)
             dres = fcl.DistanceResult()
             d = fcl.distance(link, obs, dreq, dres)
-            # fcl returns nearest points in each object's own frame.
-            p_WA = R_WL @ np.asarray(dres.nearest_points[0]) + p_WL
-            p_WB = R_WO @ np.asarray(dres.nearest_points[1]) + p_WO
+            p_WA, p_WB = _nearest_points_W(dres, d, (p_WL, R_WL), (p_WO, R_WO))
             # Surfaces apart but one body inside the other: fcl sees no triangle cross.
             v_W = R_WL @ mesh_L.vertices[0] + p_WL
             inside = bool(obs_W.contains(v_W[None])[0]) or bool(
@@ -236,6 +234,22 @@ def clearance(
     if best is None:
         raise ValueError(f"{arm.urdf} has no collision geometry to check against")
     return best
+
+
+def _nearest_points_W(
+    dres: fcl.DistanceResult,
+    d: float,
+    X_WA: tuple[np.ndarray, np.ndarray],
+    X_WB: tuple[np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray]:
+    # python-fcl 0.7 is inconsistent: mesh-vs-sphere gives nearest points in each object's
+    # own frame, mesh-vs-box and mesh-vs-mesh in world. Take the reading whose points are
+    # ``d`` apart.
+    a, b = (np.asarray(x, float) for x in dres.nearest_points)
+    own = (X_WA[1] @ a + X_WA[0], X_WB[1] @ b + X_WB[0])
+    if abs(np.linalg.norm(own[0] - own[1]) - d) < abs(np.linalg.norm(a - b) - d):
+        return own
+    return a, b
 
 
 def _worse(a: Clearance, b: Clearance) -> bool:

@@ -39,10 +39,15 @@ def obstacle_on_path(
     p_WL, R_WL = arm.link_frames()
     v_W = (R_WL[li] @ mesh_L.vertices.T).T + p_WL[li]
     v_ahead = (p_ahead[1][li] @ mesh_L.vertices.T).T + p_ahead[0][li]
-    motion = v_ahead - v_W
-    lead = int(np.argmax(np.linalg.norm(motion, axis=1)))  # the point sweeping fastest
-    d_W = motion[lead] / np.linalg.norm(motion[lead])
-    p_WO = v_W[lead] + 0.5 * radius * d_W
+    d_W = (v_ahead - v_W).mean(axis=0)
+    d_W /= np.linalg.norm(d_W)  # the link's direction of travel
+    # Aim at the middle of the link's leading face, not a corner it would slide off.
+    ahead = v_W @ d_W
+    front = v_W[ahead > ahead.max() - 0.01]
+    centre = v_W.mean(axis=0)
+    off_axis = front - centre - np.outer((front - centre) @ d_W, d_W)
+    p_front = front[int(np.argmin(np.linalg.norm(off_axis, axis=1)))]
+    p_WO = p_front + 0.5 * radius * d_W
     arm.reset(q_start)
     return spawn(arm.sim, Sphere(radius), p_WO, arms=arm)
 
