@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+
 from touchloc.envs.sim import Simulator
 
 _DEFAULT_OMEGA = 30.0  # rad/s, closed-loop bandwidth of the tracking controller

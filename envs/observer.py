@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contact_torque, contacts
 

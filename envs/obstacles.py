@@ -17,6 +17,7 @@ import numpy as np
 import pybullet as p
 import trimesh
 import yourdfpy
+
 from touchloc.envs.arm import Arm
 from touchloc.envs.sim import Simulator
 

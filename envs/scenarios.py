@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import numpy as np
+
 from touchloc.envs.arm import Arm
 from touchloc.envs.obstacles import Obstacle, Sphere, _arm_surfaces, spawn
 

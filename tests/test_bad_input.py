@@ -48,7 +48,8 @@ def test_unknown_options(planar_model):
 def test_missing_urdf_and_missing_mesh(tmp_path):
     with pytest.raises(FileNotFoundError, match="URDF not found"):
         RobotModel.from_urdf(tmp_path / "absent.urdf")
-    path = _urdf(tmp_path, '<collision><geometry><mesh filename="gone.obj"/></geometry></collision>')
+    gone = '<collision><geometry><mesh filename="gone.obj"/></geometry></collision>'
+    path = _urdf(tmp_path, gone)
     with pytest.raises(FileNotFoundError, match="gone.obj"):
         RobotModel.from_urdf(path)
 

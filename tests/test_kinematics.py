@@ -28,7 +28,8 @@ def robot(request):
     _, chain = load_urdf(path)
     c = p.connect(p.DIRECT)
     body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=c)
-    info = [p.getJointInfo(body, i, physicsClientId=c) for i in range(p.getNumJoints(body, physicsClientId=c))]
+    count = p.getNumJoints(body, physicsClientId=c)
+    info = [p.getJointInfo(body, i, physicsClientId=c) for i in range(count)]
     by_name = {i[12].decode(): i[0] for i in info}
     movable = [i[0] for i in info if i[2] != p.JOINT_FIXED]
     assert [info[i][1].decode() for i in movable] == list(chain.joint_names)
@@ -120,7 +121,8 @@ def test_prismatic_joint_moves_along_axis(tmp_path):
     urdf.write_text(
         """<robot name="s"><link name="base"/><link name="cart"/>
         <joint name="slide" type="prismatic"><parent link="base"/><child link="cart"/>
-        <origin xyz="0.1 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="10" velocity="1"/></joint></robot>"""
+        <origin xyz="0.1 0 0"/><axis xyz="0 1 0"/>
+        <limit lower="-1" upper="1" effort="10" velocity="1"/></joint></robot>"""
     )
     _, chain = load_urdf(urdf)
     X = forward_kinematics(chain, np.array([0.3]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from test_sim_support import arm_urdfs, contact_scenario  # noqa: F401  (fixture)
+
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contact_torque, contacts, dynamics_residual
 from touchloc.envs.observer import ExactEstimator, MomentumObserver

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from test_sim_support import KUKA, arm_urdfs  # noqa: F401  (fixture)
+
 from touchloc.envs import obstacles as ob
 from touchloc.envs.arm import Arm
 from touchloc.envs.sim import Simulator

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pybullet_data
 import pytest
+
 from touchloc.envs.arm import Arm
 from touchloc.envs.sim import Simulator
 
