@@ -105,7 +105,8 @@ def run_trials(trials: int, noise: float, seed: int, model=None, feats=None, L=1
             beta[b], r2[b] = bb[0], rr[0]
         s = beta.sum(axis=1)
         res["constrained"][:, j] = np.sqrt(r2)
-        dest["constrained"][:, j] = np.where(s > 0, beta[:, 1] / np.where(s > 0, s, 1), 0.5) * lengths[j]
+        frac = np.where(s > 0, beta[:, 1] / np.where(s > 0, s, 1), 0.5)
+        dest["constrained"][:, j] = frac * lengths[j]
     out = {}
     for m in MODES:
         pred = np.argmin(res[m], axis=1)
@@ -122,6 +123,11 @@ def run_trials(trials: int, noise: float, seed: int, model=None, feats=None, L=1
 def summarize(out: dict, L: float) -> dict:
     """Misclassification %, within-5 %-of-L %, within-5 %-of-true-position % per mode."""
     s = {}
+    # contacts within 0.1 L of a joint: at link 3's proximal end |τ3| is about the noise and a
+    # link-2 hypothesis fits τ1, τ2 exactly (2 equations, 2 unknowns), and likewise link 2's
+    # ends against links 1 and 3: no classifier can separate those from τ alone.
+    t, d = out["true"], out["d_true"] / L
+    near = (d < 0.1) | ((t < 4) & (d > 0.9))
     for m in MODES:
         c = out[m]["correct"]
         e = out[m]["err"][c]
@@ -131,6 +137,8 @@ def summarize(out: dict, L: float) -> dict:
             "within5_pct": 100.0 * float(np.mean(e <= 0.05 * L)) if e.size else 0.0,
             "within5_of_true_pct": 100.0 * float(np.mean(rel <= 0.05)) if e.size else 0.0,
             "err_median": float(np.median(e)) if e.size else float("nan"),
+            "misclassified_near_joint_pct": 100.0 * float(np.mean(near[~c])) if (~c).any() else 0.0,
+            "no_admissible_pct": 100.0 * float(np.mean(out[m]["pred"] < 0)),
         }
     return s
 
@@ -180,6 +188,14 @@ def run(args: argparse.Namespace) -> int:
     print(" noise  " + "  ".join(f"{m:>12s}" for m in MODES))
     for lvl, r in zip(args.noise, rows):
         print(f" {lvl:5.2f}  " + "  ".join(f"{r[m]['within5_of_true_pct']:12.1f}" for m in MODES))
+    print()
+    print(" where the misclassifications are (% of misclassified trials / % of all trials):")
+    print(" noise   within 0.1 L of a joint: paper  constrained   no admissible hypothesis: paper")
+    for lvl, r in zip(args.noise, rows):
+        near_paper = r["paper"]["misclassified_near_joint_pct"]
+        print(f" {lvl:5.2f}                         {near_paper:5.1f}"
+              f"        {r['constrained']['misclassified_near_joint_pct']:5.1f}"
+              f"                              {r['paper']['no_admissible_pct']:5.2f}")
     _plot(args.plot, args.noise, errs)
     print(f"\nplot: {args.plot}")
     if args.json:

@@ -142,7 +142,7 @@ class RobotModel:
         return X_WB, wrench_to_torque(self.chain, X)[roots]
 
     def torque(self, q: np.ndarray, link: str, p_W: np.ndarray, f_W: np.ndarray) -> np.ndarray:
-        """Joint torques (n,) N·m of force ``f_W`` (3,) N at world point ``p_W`` (3,) m on ``link``."""
+        """Joint torques (n,) N·m of a force ``f_W`` (3,) N at ``p_W`` (3,) m on ``link``."""
         k = self.body_index(link)
         X_WB, A = self.body_poses(q)
         R, t = X_WB[k, :3, :3], X_WB[k, :3, 3]
