@@ -66,3 +66,28 @@ def drive_into(
         arm.set_target(q_start + smoothstep(s) * (q_end - q_start))
         sim.step()
         yield k
+
+
+def press_scenario(
+    arm: Arm, link: int, radius: float = 0.02
+) -> tuple[np.ndarray, np.ndarray, Obstacle]:
+    """A sphere on the path of ``link`` (PyBullet index) and a press into it: returns
+    ``(q_start, q_press, obstacle)``; ``drive_into(arm, q_start, q_press, ...)`` touches it
+    and then presses with a steady force (just past the first touch, no torque saturation).
+    Tries a few base yaws and elbow bends; ``ValueError`` if none clears the arm."""
+    for bend in (0.5, -0.5):
+        q0 = arm.home.copy()
+        q0[1] += bend
+        if arm.dof > 3:
+            q0[3] += 0.8
+        q0 = np.clip(q0, arm.lower + 0.2, arm.upper - 0.2)  # keep joint-limit forces out
+        for yaw in (0.8, -0.8):
+            q1 = q0.copy()
+            q1[0] += yaw
+            for at in (0.7, 0.5, 0.85):
+                try:
+                    obstacle = obstacle_on_path(arm, link, q0, q1, radius=radius, at=at)
+                except ValueError:
+                    continue
+                return q0, q0 + (at + 0.03) * (q1 - q0), obstacle
+    raise ValueError(f"could not place an obstacle on the path of link {arm.link_name(link)}")

@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import numpy as np
 import pybullet_data
 import pytest
 
@@ -53,23 +52,7 @@ def test_both_arms_have_seven_joints(arm_urdfs: dict[str, Path]) -> None:
 
 
 def contact_scenario(arm: Arm, link: int):
-    """Start/end configurations sweeping ``link`` (PyBullet index) into a sphere placed on
-    its path; returns ``(q_start, q_end, obstacle)``."""
-    from touchloc.envs.scenarios import obstacle_on_path
+    """``(q_start, q_press, obstacle)`` pressing ``link`` (PyBullet index) into a sphere."""
+    from touchloc.envs.scenarios import press_scenario
 
-    for bend in (0.5, -0.5):
-        q0 = arm.home.copy()
-        q0[1] += bend
-        q0[3] += 0.8
-        q0 = np.clip(q0, arm.lower + 0.2, arm.upper - 0.2)  # keep joint-limit forces out
-        for yaw in (0.8, -0.8):
-            q1 = q0.copy()
-            q1[0] += yaw
-            for at in (0.7, 0.5, 0.85):
-                try:
-                    obstacle = obstacle_on_path(arm, link, q0, q1, radius=0.02, at=at)
-                except ValueError:
-                    continue
-                # Press just past the first touch: a steady force, no torque saturation.
-                return q0, q0 + (at + 0.03) * (q1 - q0), obstacle
-    raise AssertionError(f"could not place an obstacle on link {link}'s path")
+    return press_scenario(arm, link)
