@@ -1,9 +1,9 @@
 """The ``touchloc`` command line.
 
-Each subcommand lives in the module that owns its concept; this file only maps
-names to ``module:function`` and imports a module when its command runs, so
-``touchloc --help`` stays fast and the core never imports PyBullet or torch.
-A command module provides ``add_arguments(parser)`` and ``run(args) -> int``.
+Each subcommand lives in the module that owns its concept; this file only maps names to
+modules and imports the one module whose command runs, so ``touchloc --help`` stays fast and
+the core never imports PyBullet or torch by accident. A command module provides
+``add_arguments(parser)`` and ``run(args) -> int``.
 """
 
 from __future__ import annotations
@@ -34,41 +34,60 @@ COMMANDS: dict[tuple[str | None, str], tuple[str, str]] = {
 }
 
 
-def _available(module: str) -> bool:
-    return importlib.util.find_spec(module) is not None
+def _selected(argv: list[str]) -> tuple[str | None, str] | None:
+    """The (group, name) that argv names, if any: only that module gets imported."""
+    words = [a for a in argv if not a.startswith("-")][:2]
+    if words and (None, words[0]) in COMMANDS:
+        return None, words[0]
+    if len(words) == 2 and (words[0], words[1]) in COMMANDS:
+        return words[0], words[1]
+    return None
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="touchloc", description=__doc__.splitlines()[0])
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="touchloc",
+        description="Feel where a robot arm was hit from its joint torques, and recover.",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     groups: dict[str, argparse._SubParsersAction] = {}
-    for (group, name), (module, help_) in COMMANDS.items():
-        try:
-            present = _available(module)
-        except ModuleNotFoundError:
-            present = False
-        if not present:
-            continue
+    chosen = _selected(argv)
+    for key, (module, help_) in COMMANDS.items():
+        group, name = key
         if group is None:
             p = sub.add_parser(name, help=help_, description=help_)
         else:
             if group not in groups:
-                g = sub.add_parser(group, help=f"{group} commands")
+                g = sub.add_parser(group, help=f"{group} commands: " + ", ".join(
+                    n for (gg, n) in COMMANDS if gg == group))
                 groups[group] = g.add_subparsers(dest="subcommand", metavar="NAME")
             p = groups[group].add_parser(name, help=help_, description=help_)
         p.set_defaults(_module=module)
-        importlib.import_module(module).add_arguments(p)
+        if key == chosen:
+            _load(module).add_arguments(p)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     module = getattr(args, "_module", None)
     if module is None:
         parser.print_help()
         return 2
-    return int(importlib.import_module(module).run(args) or 0)
+    return int(_load(module).run(args) or 0)
+
+
+def _load(module: str):
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        if e.name and (e.name == module or module.startswith(e.name + ".")):
+            raise SystemExit(f"touchloc: command module {module} is missing") from e
+        heavy = e.name in ("torch", "stable_baselines3")
+        extra = " (pip install 'touchloc[train]')" if heavy else ""
+        raise SystemExit(f"touchloc: this command needs the package {e.name!r}{extra}") from e
 
 
 if __name__ == "__main__":
