@@ -1,10 +1,14 @@
 """Small dense non-negative least squares, compiled: the inner loop of every search.
 
-``min ||A x − b||, x ≥ 0`` by Lawson–Hanson on the Gram matrix of the unit-normalized
-columns. Problems are tiny (rows = joints seeing the link ≤ 7 after reduction, columns =
-generators ≤ ~50), so a hand-rolled Cholesky beats LAPACK calls. Columns that are zero or
-linearly dependent on the passive set are skipped, which keeps rank-deficient problems
-(scipy's nnls returns ~1e15 coefficients there) well behaved.
+``min ||A x − b||, x ≥ 0`` by Lawson–Hanson on unit-normalized columns. Problems are tiny
+(rows = rank of the link's reduced map ≤ 6, columns = generators ≤ ~70), so the kernel never
+forms the m × m Gram matrix (columns are stored as rows, contiguous): the gradient is
+``Aᵀ(b − Ax)`` (r·m flops) and only the passive set (≤ r columns, they stay
+independent) is factored, by a hand-rolled Cholesky. Columns that are zero or dependent on
+the passive set are skipped, which keeps rank-deficient problems (scipy's nnls returns
+~1e15 coefficients there) well behaved.
+
+Kernels work on caller-owned scratch so the search loops allocate nothing per problem.
 """
 
 from __future__ import annotations
@@ -14,14 +18,16 @@ from numba import njit
 
 
 @njit(cache=True)
-def _chol_solve(G, c, idx, k, z):
-    """Solve G[idx,idx] z = c[idx] for the first k indices; False if (near) singular."""
-    Lm = np.zeros((k, k))
+def _passive_solve(At, b, idx, k, Lm, y, z):
+    """Least squares on the k passive columns ``At[idx[:k]]``: z (k,); False if singular."""
+    r = At.shape[1]
     for i in range(k):
         gi = idx[i]
         for j in range(i + 1):
             gj = idx[j]
-            s = G[gi, gj]
+            s = 0.0
+            for p in range(r):
+                s += At[gi, p] * At[gj, p]
             for p in range(j):
                 s -= Lm[i, p] * Lm[j, p]
             if i == j:
@@ -30,9 +36,11 @@ def _chol_solve(G, c, idx, k, z):
                 Lm[i, i] = np.sqrt(s)
             else:
                 Lm[i, j] = s / Lm[j, j]
-    y = np.empty(k)
     for i in range(k):
-        s = c[idx[i]]
+        s = 0.0
+        gi = idx[i]
+        for p in range(r):
+            s += At[gi, p] * b[p]
         for p in range(i):
             s -= Lm[i, p] * y[p]
         y[i] = s / Lm[i, i]
@@ -45,38 +53,53 @@ def _chol_solve(G, c, idx, k, z):
 
 
 @njit(cache=True)
-def nnls(A, b, x):
-    """Solve ``min ||A x − b||, x ≥ 0`` for A (r, m), b (r,); writes x (m,), returns ||Ax−b||²."""
-    r, m = A.shape
-    norms = np.zeros(m)
+def nnls_inplace(At, m, b, x, norms, res, w, passive, blocked, idx, Lm, y, z):
+    """NNLS on the first ``m`` columns, stored as rows of ``At`` (≥m, r) (contiguous columns:
+    the kernel's inner loops run over r ≤ 6 adjacent numbers). At is overwritten by its
+    unit-normalized copy.
+
+    Scratch: norms, w (≥m,) float; passive, blocked (≥m,) bool; idx (≥m,) int; Lm (≥m, ≥m);
+    y, z (≥m,); res (r,). Writes x[:m] (coefficients of the *original* columns) and returns
+    ``||A x − b||²`` with ``A = At[:m].T``.
+    """
+    r = At.shape[1]
+    nmax = 0.0
     for j in range(m):
         s = 0.0
         for i in range(r):
-            s += A[i, j] * A[i, j]
-        norms[j] = np.sqrt(s)
-    nmax = norms.max() if m > 0 else 0.0
-    usable = norms > 1e-12 * max(nmax, 1e-300)
-    An = np.zeros((r, m))
+            s += At[j, i] * At[j, i]
+        s = np.sqrt(s)
+        norms[j] = s
+        if s > nmax:
+            nmax = s
+    lim = 1e-12 * max(nmax, 1e-300)
+    bnorm2 = 0.0
+    for i in range(r):
+        bnorm2 += b[i] * b[i]
+        res[i] = b[i]
+    bnorm = np.sqrt(bnorm2)
     for j in range(m):
-        if usable[j]:
+        x[j] = 0.0
+        passive[j] = False
+        blocked[j] = norms[j] <= lim  # unusable columns stay blocked for good
+        if not blocked[j]:
+            inv = 1.0 / norms[j]
             for i in range(r):
-                An[i, j] = A[i, j] / norms[j]
-    G = An.T @ An
-    c = An.T @ b
-    bnorm = np.sqrt(b @ b)
+                At[j, i] *= inv
     tol = 1e-13 * max(bnorm, 1e-300)
-    xs = np.zeros(m)
-    passive = np.zeros(m, dtype=np.bool_)
-    blocked = np.zeros(m, dtype=np.bool_)
-    idx = np.empty(m, dtype=np.int64)
-    z = np.empty(m)
+    zero_tol = 1e-15 * max(bnorm, 1.0)
+    k = 0
     for _ in range(3 * m + 10):
-        w = c - G @ xs
         jbest = -1
         wbest = tol
         for j in range(m):
-            if usable[j] and not passive[j] and not blocked[j] and w[j] > wbest:
-                wbest = w[j]
+            if passive[j] or blocked[j]:
+                continue
+            s = 0.0
+            for i in range(r):
+                s += At[j, i] * res[i]
+            if s > wbest:
+                wbest = s
                 jbest = j
         if jbest < 0:
             break
@@ -88,10 +111,15 @@ def nnls(A, b, x):
                 if passive[j]:
                     idx[k] = j
                     k += 1
-            if not _chol_solve(G, c, idx, k, z):
+            if not _passive_solve(At, b, idx, k, Lm, y, z):
                 # dependent on the passive set: cannot improve along it now
                 passive[jbest] = False
                 blocked[jbest] = True
+                k = 0
+                for j in range(m):
+                    if passive[j]:
+                        idx[k] = j
+                        k += 1
                 break
             allpos = True
             for i in range(k):
@@ -99,49 +127,100 @@ def nnls(A, b, x):
                     allpos = False
                     break
             if allpos:
-                for j in range(m):
-                    xs[j] = 0.0
                 for i in range(k):
-                    xs[idx[i]] = z[i]
+                    x[idx[i]] = z[i]
                 moved = True
                 break
             alpha = np.inf
             for i in range(k):
                 if z[i] <= 0.0:
-                    d = xs[idx[i]] - z[i]
+                    d = x[idx[i]] - z[i]
                     if d > 0.0:
-                        a = xs[idx[i]] / d
+                        a = x[idx[i]] / d
                         if a < alpha:
                             alpha = a
             if not np.isfinite(alpha):
                 alpha = 0.0
             for i in range(k):
                 j = idx[i]
-                xs[j] += alpha * (z[i] - xs[j])
-                if xs[j] <= 1e-15 * max(bnorm, 1.0):
-                    xs[j] = 0.0
+                x[j] += alpha * (z[i] - x[j])
+                if x[j] <= zero_tol:
+                    x[j] = 0.0
                     passive[j] = False
             moved = True
+        for i in range(r):
+            res[i] = b[i]
+        for p in range(k):
+            j = idx[p]
+            if passive[j]:
+                xj = x[j]
+                for i in range(r):
+                    res[i] -= At[j, i] * xj
         if moved:
-            blocked[:] = False
-            if jbest >= 0 and not passive[jbest]:
+            for j in range(m):
+                if norms[j] > lim:
+                    blocked[j] = False
+            if not passive[jbest]:
                 blocked[jbest] = True
     res2 = 0.0
     for i in range(r):
-        s = -b[i]
-        for j in range(m):
-            s += An[i, j] * xs[j]
-        res2 += s * s
+        res2 += res[i] * res[i]
     for j in range(m):
-        x[j] = xs[j] / norms[j] if usable[j] else 0.0
+        if norms[j] > lim:
+            x[j] = x[j] / norms[j]
+        else:
+            x[j] = 0.0
     return res2
+
+
+class Scratch:
+    """Work arrays for :func:`nnls_inplace` with up to ``m`` columns and ``r`` rows."""
+
+    def __init__(self, r: int, m: int) -> None:
+        self.At = np.zeros((m, r))
+        self.norms = np.zeros(m)
+        self.res = np.zeros(r)
+        self.w = np.zeros(m)
+        self.passive = np.zeros(m, dtype=np.bool_)
+        self.blocked = np.zeros(m, dtype=np.bool_)
+        self.idx = np.zeros(m, dtype=np.int64)
+        self.Lm = np.zeros((m, m))
+        self.y = np.zeros(m)
+        self.z = np.zeros(m)
+
+
+@njit(cache=True)
+def nnls(A, b, x):
+    """Solve ``min ||A x − b||, x ≥ 0`` for A (r, m), b (r,); writes x (m,), returns ||Ax−b||²."""
+    r, m = A.shape
+    At = np.ascontiguousarray(A.T)
+    M = max(m, 1)
+    return nnls_inplace(At, m, b, x, np.zeros(M), np.zeros(r), np.zeros(M),
+                        np.zeros(M, dtype=np.bool_), np.zeros(M, dtype=np.bool_),
+                        np.zeros(M, dtype=np.int64), np.zeros((M, M)), np.zeros(M),
+                        np.zeros(M))
 
 
 @njit(cache=True)
 def nnls_batch(C, b, X, r2):
     """NNLS for each problem ``C[f]`` (F, r, m) against one ``b`` (r,): fills X (F, m), r2 (F,)."""
-    for f in range(C.shape[0]):
-        r2[f] = nnls(C[f], b, X[f])
+    F, r, m = C.shape
+    M = max(m, 1)
+    At = np.zeros((M, r))
+    norms = np.zeros(M)
+    res = np.zeros(r)
+    w = np.zeros(M)
+    passive = np.zeros(M, dtype=np.bool_)
+    blocked = np.zeros(M, dtype=np.bool_)
+    idx = np.zeros(M, dtype=np.int64)
+    Lm = np.zeros((M, M))
+    y = np.zeros(M)
+    z = np.zeros(M)
+    for f in range(F):
+        for i in range(r):
+            for j in range(m):
+                At[j, i] = C[f, i, j]
+        r2[f] = nnls_inplace(At, m, b, X[f], norms, res, w, passive, blocked, idx, Lm, y, z)
 
 
 def solve(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:

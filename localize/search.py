@@ -1,0 +1,472 @@
+"""Compiled search kernels: single-q kinematics, row-space reduction, brute force, branch and bound.
+
+Everything per query runs in numba: forward kinematics and the bodies' wrench-to-torque maps
+(:func:`body_maps`, tested against :mod:`touchloc.localize.kinematics`), the whitened SVD
+reduction of each body's map (:func:`reduce_bodies`, as :func:`solver.reduce`), and the two
+searches over the faces of all bodies at once:
+
+- :func:`brute_force`: every face, C = M·Gᵀ built column by column inside the loop (no
+  (F, r, m) intermediate) and solved by :func:`nnls.nnls_inplace`.
+- :func:`branch_and_bound`: best-first on the certified lower bound of each tree node (its
+  NNLS residual over the node's bounding cone, DESIGN §3). Faces enter the heap keyed by
+  their exact residual, so they leave it in exact residual order: the first face popped is
+  the brute-force optimum, the first k are the k best, and every face popped with residual
+  under the threshold is in the region.
+
+Faces are addressed globally: all bodies' faces concatenated, each body's in its tree order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from touchloc.localize.nnls import nnls_inplace
+
+FACE_DEPTH = 1 << 30  # faces rank deeper than any node: equal keys pop faces first
+
+# status of a branch-and-bound run
+COMPLETE, TRUNCATED, BUDGET = 0, 1, 2
+
+
+@njit(cache=True)
+def body_maps(q, X_PJ, joint_type, axis_J, q_index, parent, child_of_joint, ancestors, roots,
+              X_WB, A):
+    """Body poses X_WB (nb, 4, 4) and maps A (nb, n, 6) at q (n,): ``tau = A[b] @ (f_B, m_B)``
+    for a wrench in the body frame (N, N·m about the body origin). Same as
+    ``kinematics.wrench_to_torque`` at the body roots."""
+    L = X_PJ.shape[0]
+    n = q.shape[0]
+    X = np.empty((L, 4, 4))
+    M = np.empty((4, 4))
+    for i in range(L):
+        T = X_PJ[i].copy()
+        k = q_index[i]
+        if k >= 0:
+            for a in range(4):
+                for b in range(4):
+                    M[a, b] = 1.0 if a == b else 0.0
+            if joint_type[i] == 1:
+                x, y, z = axis_J[i, 0], axis_J[i, 1], axis_J[i, 2]
+                s, c = np.sin(q[k]), np.cos(q[k])
+                C = 1.0 - c
+                M[0, 0] = c + x * x * C
+                M[0, 1] = x * y * C - z * s
+                M[0, 2] = x * z * C + y * s
+                M[1, 0] = y * x * C + z * s
+                M[1, 1] = c + y * y * C
+                M[1, 2] = y * z * C - x * s
+                M[2, 0] = z * x * C - y * s
+                M[2, 1] = z * y * C + x * s
+                M[2, 2] = c + z * z * C
+            else:
+                for a in range(3):
+                    M[a, 3] = q[k] * axis_J[i, a]
+            T = T @ M
+        p = parent[i]
+        if p < 0:
+            X[i] = T
+        else:
+            X[i] = X[p] @ T
+    for bi in range(roots.shape[0]):
+        l = roots[bi]
+        X_WB[bi] = X[l]
+        for j in range(n):
+            for e in range(6):
+                A[bi, j, e] = 0.0
+            if not ancestors[l, j]:
+                continue
+            c = child_of_joint[j]
+            zw = np.zeros(3)
+            for a in range(3):
+                zw[a] = (X[c, a, 0] * axis_J[c, 0] + X[c, a, 1] * axis_J[c, 1]
+                         + X[c, a, 2] * axis_J[c, 2])
+            if joint_type[c] == 1:
+                lv = np.zeros(3)
+                for a in range(3):
+                    lv[a] = X[l, a, 3] - X[c, a, 3]
+                fr = np.array([zw[1] * lv[2] - zw[2] * lv[1], zw[2] * lv[0] - zw[0] * lv[2],
+                               zw[0] * lv[1] - zw[1] * lv[0]])
+                mr = zw
+            else:
+                fr = zw
+                mr = np.zeros(3)
+            for e in range(3):
+                sf = 0.0
+                sm = 0.0
+                for a in range(3):
+                    sf += X[l, a, e] * fr[a]
+                    sm += X[l, a, e] * mr[a]
+                A[bi, j, e] = sf
+                A[bi, j, 3 + e] = sm
+
+
+@njit(cache=True)
+def reduce_bodies(A, Linv, tau, rtol, Mr, t, perp2, rank):
+    """Whitened row-space reduction of every body: Mr (nb, 6, 6) (first rank rows used),
+    t (nb, 6), perp2 (nb,) = ||τ⊥||², rank (nb,). Returns the whitened ||τ||²."""
+    nb, n, _ = A.shape
+    tw = Linv @ tau
+    tt = 0.0
+    for i in range(n):
+        tt += tw[i] * tw[i]
+    for b in range(nb):
+        Aw = Linv @ A[b]
+        U, S, Vt = np.linalg.svd(Aw, full_matrices=False)
+        r = 0
+        if S.shape[0] > 0 and S[0] > 0:
+            for i in range(S.shape[0]):
+                if S[i] > rtol * S[0]:
+                    r += 1
+        rank[b] = r
+        proj = 0.0
+        for i in range(6):
+            t[b, i] = 0.0
+            for e in range(6):
+                Mr[b, i, e] = 0.0
+        for i in range(r):
+            s = 0.0
+            for a in range(n):
+                s += U[a, i] * tw[a]
+            t[b, i] = s
+            proj += s * s
+            for e in range(6):
+                Mr[b, i, e] = S[i] * Vt[i, e]
+        perp2[b] = max(tt - proj, 0.0)
+    return tt
+
+
+@njit(cache=True)
+def _face_cols(Mb, r, tri, dirs, nrm, kappa, An):
+    """Columns (ncol, r) (stored as rows) of a face's problem, ordered as
+    ``contact.point_generators`` (corner, edge, torsion sign); returns ncol."""
+    m = dirs.shape[0]
+    soft = kappa > 0.0
+    col = 0
+    for j in range(3):
+        vx, vy, vz = tri[j, 0], tri[j, 1], tri[j, 2]
+        for e in range(m):
+            dx, dy, dz = dirs[e, 0], dirs[e, 1], dirs[e, 2]
+            mx = vy * dz - vz * dy
+            my = vz * dx - vx * dz
+            mz = vx * dy - vy * dx
+            for sg in range(2 if soft else 1):
+                s = 0.0
+                if soft:
+                    s = kappa if sg == 0 else -kappa
+                ax = mx + s * nrm[0]
+                ay = my + s * nrm[1]
+                az = mz + s * nrm[2]
+                for i in range(r):
+                    An[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
+                                  + Mb[i, 3] * ax + Mb[i, 4] * ay + Mb[i, 5] * az)
+                col += 1
+    return col
+
+
+@njit(cache=True)
+def _node_cols(Mb, r, corners, dirs, ndir, soft, An):
+    """Columns of a node's bounding cone: 8 corners × ndir edges (+ ±pure moments for soft
+    contacts, which contain every torsional moment); returns ncol."""
+    col = 0
+    for j in range(8):
+        vx, vy, vz = corners[j, 0], corners[j, 1], corners[j, 2]
+        for e in range(ndir):
+            dx, dy, dz = dirs[e, 0], dirs[e, 1], dirs[e, 2]
+            mx = vy * dz - vz * dy
+            my = vz * dx - vx * dz
+            mz = vx * dy - vy * dx
+            for i in range(r):
+                An[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
+                              + Mb[i, 3] * mx + Mb[i, 4] * my + Mb[i, 5] * mz)
+            col += 1
+    if soft:
+        for a in range(3):
+            for sg in range(2):
+                for i in range(r):
+                    An[col, i] = Mb[i, 3 + a] if sg == 0 else -Mb[i, 3 + a]
+                col += 1
+    return col
+
+
+@njit(cache=True)
+def _scratch(R, C):
+    # At (C, R): generator columns stored as rows for the NNLS kernel
+    return (np.zeros((C, R)), np.zeros(C), np.zeros(R), np.zeros(C),
+            np.zeros(C, dtype=np.bool_), np.zeros(C, dtype=np.bool_),
+            np.zeros(C, dtype=np.int64), np.zeros((C, C)), np.zeros(C), np.zeros(C))
+
+
+@njit(cache=True)
+def solve_face(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, g, x):
+    """Residual (whitened, squared) of global face ``g``; its coefficients into x (ncol,)."""
+    b = face_body[g]
+    r = rank[b]
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(max(r, 1), x.shape[0])
+    ncol = _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, An)
+    if r == 0:
+        for j in range(ncol):
+            x[j] = 0.0
+        return perp2[b]
+    return nnls_inplace(An[:, :r], ncol, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
+                        z) + perp2[b]
+
+
+@njit(cache=True)
+def brute_force(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, r2):
+    """Residuals r2 (F,) of every global face (whitened, squared, ||τ⊥||² included)."""
+    F = tri.shape[0]
+    m = dirs.shape[1]
+    ncol = 3 * m * (2 if kappa > 0 else 1)
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
+    x = np.zeros(ncol)
+    for g in range(F):
+        b = face_body[g]
+        r = rank[b]
+        if r == 0:
+            r2[g] = perp2[b]
+            continue
+        Ab = An[:, :r]
+        _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
+        r2[g] = nnls_inplace(Ab, ncol, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
+                             z) + perp2[b]
+
+
+@njit(cache=True)
+def _less(k1, d1, k2, d2):
+    # smaller key first; equal keys: deeper first
+    return k1 < k2 or (k1 == k2 and d1 > d2)
+
+
+@njit(cache=True)
+def _push(hk, hd, hi, size, key, dep, item):
+    i = size
+    hk[i] = key
+    hd[i] = dep
+    hi[i] = item
+    while i > 0:
+        p = (i - 1) >> 1
+        if _less(hk[i], hd[i], hk[p], hd[p]):
+            hk[i], hk[p] = hk[p], hk[i]
+            hd[i], hd[p] = hd[p], hd[i]
+            hi[i], hi[p] = hi[p], hi[i]
+            i = p
+        else:
+            break
+    return size + 1
+
+
+@njit(cache=True)
+def _pop(hk, hd, hi, size):
+    size -= 1
+    hk[0] = hk[size]
+    hd[0] = hd[size]
+    hi[0] = hi[size]
+    i = 0
+    while True:
+        a = 2 * i + 1
+        if a >= size:
+            break
+        b = a + 1
+        c = a
+        if b < size and _less(hk[b], hd[b], hk[a], hd[a]):
+            c = b
+        if _less(hk[c], hd[c], hk[i], hd[i]):
+            hk[i], hk[c] = hk[c], hk[i]
+            hd[i], hd[c] = hd[c], hd[i]
+            hi[i], hi[c] = hi[c], hi[i]
+            i = c
+        else:
+            break
+    return size
+
+
+@njit(cache=True)
+def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corners, ndirs,
+                     ndir, face_body, tri, dirs, nrm, kappa, k_min, region_thr, band_rel,
+                     max_region, hk, hd, hi, pool_face, pool_r2, pool_beta, emit, counters):
+    """Best-first branch and bound over the global node and face arrays.
+
+    roots (nb,) root node per body; start/end (N,) global face ranges; child (N, 2) global
+    node ids; hk/hd/hi heap scratch (keys, depths, items; capacity = heap budget);
+    pool_face/pool_r2/pool_beta (P,), (P,), (P, ncol): every face evaluated; emit (E,) pool
+    slots of faces popped, in exact residual order. Stops when ``k_min`` faces are out and the
+    next key exceeds both ``region_thr`` and best + ``band_rel`` (COMPLETE), or when
+    ``max_region`` faces under the threshold are out (TRUNCATED), or a buffer fills (BUDGET).
+    counters[0..4] ← emitted, heap size left, nodes expanded, NNLS solves, status.
+    """
+    m = dirs.shape[1]
+    soft = kappa > 0.0
+    ncol_face = 3 * m * (2 if soft else 1)
+    ncol = max(ncol_face, 8 * ndirs.shape[1] + (6 if soft else 0))
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
+    x = np.zeros(ncol)
+    H = hk.shape[0]
+    P = pool_r2.shape[0]
+    E = emit.shape[0]
+    size = 0
+    n_pool = 0
+    n_emit = 0
+    n_region = 0
+    expanded = 0
+    solves = 0
+    status = COMPLETE
+    best = np.inf
+    for b in range(roots.shape[0]):
+        nd = roots[b]
+        r = rank[b]
+        if r == 0:
+            key = perp2[b]
+        else:
+            Ab = An[:, :r]
+            nc = _node_cols(Mr[b], r, corners[nd], ndirs[nd], ndir[nd], soft, Ab)
+            key = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
+                               z) + perp2[b]
+            solves += 1
+        size = _push(hk, hd, hi, size, key, depth[nd], nd)
+    while size > 0:
+        key = hk[0]
+        item = hi[0]
+        if n_emit >= k_min and key > region_thr and key > best + band_rel:
+            break
+        if n_emit >= k_min and n_region >= max_region and key > best + band_rel:
+            status = TRUNCATED
+            break
+        size = _pop(hk, hd, hi, size)
+        if item < 0:
+            slot = -item - 1
+            if n_emit >= E:
+                # more exact ties than the buffer holds: the rest stay unresolved
+                size = _push(hk, hd, hi, size, key, FACE_DEPTH, item)
+                status = TRUNCATED
+                break
+            emit[n_emit] = slot
+            n_emit += 1
+            if n_emit == 1:
+                best = key
+            if key <= region_thr:
+                n_region += 1
+            continue
+        nd = item
+        # body of a node: that of its first face
+        b = face_body[start[nd]]
+        r = rank[b]
+        expanded += 1
+        c0 = child[nd, 0]
+        if c0 < 0:
+            if n_pool + (end[nd] - start[nd]) > P or size + (end[nd] - start[nd]) > H:
+                status = BUDGET
+                break
+            for g in range(start[nd], end[nd]):
+                if r == 0:
+                    val = perp2[b]
+                    for j in range(ncol_face):
+                        pool_beta[n_pool, j] = 0.0
+                else:
+                    Ab = An[:, :r]
+                    _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
+                    val = nnls_inplace(Ab, ncol_face, t[b, :r], pool_beta[n_pool], norms, res,
+                                       w, pas, blk, idx, Lm, y, z) + perp2[b]
+                    solves += 1
+                pool_face[n_pool] = g
+                pool_r2[n_pool] = val
+                size = _push(hk, hd, hi, size, val, FACE_DEPTH, -(n_pool + 1))
+                n_pool += 1
+        else:
+            if size + 2 > H:
+                status = BUDGET
+                break
+            for c in range(2):
+                ch = child[nd, c]
+                if r == 0:
+                    val = perp2[b]
+                else:
+                    Ab = An[:, :r]
+                    nc = _node_cols(Mr[b], r, corners[ch], ndirs[ch], ndir[ch], soft, Ab)
+                    val = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm,
+                                       y, z) + perp2[b]
+                    solves += 1
+                # a child's bound can only tighten its parent's: keep the larger (rounding)
+                if val < key:
+                    val = key
+                size = _push(hk, hd, hi, size, val, depth[ch], ch)
+    counters[0] = n_emit
+    counters[1] = size
+    counters[2] = expanded
+    counters[3] = solves
+    counters[4] = status
+
+
+@njit(cache=True)
+def node_bound(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft):
+    """Lower bound (whitened squared residual) of one node of body ``b``."""
+    r = rank[b]
+    if r == 0:
+        return perp2[b]
+    ncol = 8 * ndirs.shape[0] + 6
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(r, ncol)
+    x = np.zeros(ncol)
+    nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, An)
+    return nnls_inplace(An, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z) + perp2[b]
+
+
+@njit(cache=True)
+def point_residuals(Mr, t, perp2, rank, body, p_B, n_B, dirs, kappa, r2, beta):
+    """Residuals r2 (P,) of single-point contacts at body-frame points p_B (P, 3) with outward
+    normals n_B (P, 3) on bodies ``body`` (P,), cone edges dirs (P, m, 3); coefficients
+    beta (P, m·s). The particle filter's measurement model."""
+    P = p_B.shape[0]
+    m = dirs.shape[1]
+    soft = kappa > 0.0
+    ncol = m * (2 if soft else 1)
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
+    for k in range(P):
+        b = body[k]
+        r = rank[b]
+        if r == 0:
+            r2[k] = perp2[b]
+            for j in range(ncol):
+                beta[k, j] = 0.0
+            continue
+        Ab = An[:, :r]
+        col = 0
+        vx, vy, vz = p_B[k, 0], p_B[k, 1], p_B[k, 2]
+        for e in range(m):
+            dx, dy, dz = dirs[k, e, 0], dirs[k, e, 1], dirs[k, e, 2]
+            mx = vy * dz - vz * dy
+            my = vz * dx - vx * dz
+            mz = vx * dy - vy * dx
+            for sg in range(2 if soft else 1):
+                s = 0.0
+                if soft:
+                    s = kappa if sg == 0 else -kappa
+                ax = mx + s * n_B[k, 0]
+                ay = my + s * n_B[k, 1]
+                az = mz + s * n_B[k, 2]
+                Mb = Mr[b]
+                for i in range(r):
+                    Ab[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
+                                  + Mb[i, 3] * ax + Mb[i, 4] * ay + Mb[i, 5] * az)
+                col += 1
+        r2[k] = nnls_inplace(Ab, ncol, t[b, :r], beta[k], norms, res, w, pas, blk, idx, Lm,
+                             y, z) + perp2[b]
+
+
+@njit(cache=True)
+def solve_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, r2, beta):
+    """Residuals r2 (K,) and coefficients beta (K, ncol) of global faces ``gs`` (K,)."""
+    ncol = beta.shape[1]
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
+    for k in range(gs.shape[0]):
+        g = gs[k]
+        b = face_body[g]
+        r = rank[b]
+        if r == 0:
+            r2[k] = perp2[b]
+            for j in range(ncol):
+                beta[k, j] = 0.0
+            continue
+        Ab = An[:, :r]
+        _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
+        r2[k] = nnls_inplace(Ab, ncol, t[b, :r], beta[k], norms, res, w, pas, blk, idx, Lm, y,
+                             z) + perp2[b]
