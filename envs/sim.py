@@ -1,15 +1,16 @@
 """PyBullet facade: one physics client per instance, bodies by name, 1 kHz stepping.
 
-Every PyBullet call goes through ``self.client`` (a ``BulletClient``), which passes this
+Every PyBullet call goes through ``self.client`` (a :class:`Client`), which passes this
 instance's client id, so two ``Simulator`` objects in one process never share state.
 """
 
 from __future__ import annotations
 
+import functools
+import os
 from collections.abc import Callable
 
 import pybullet as p
-from pybullet_utils import bullet_client
 
 TIMESTEP = 1e-3  # s; every estimator and the ground truth assume one fixed step
 
@@ -30,7 +31,7 @@ class Simulator:
     ) -> None:
         if not timestep > 0.0:
             raise ValueError(f"timestep must be positive, got {timestep}")
-        self.client = bullet_client.BulletClient(connection_mode=p.GUI if gui else p.DIRECT)
+        self.client = Client(p.GUI if gui else p.DIRECT)
         self.timestep = float(timestep)
         self.gravity = tuple(float(g) for g in gravity)
         self.client.setTimeStep(self.timestep)
@@ -115,5 +116,46 @@ class Simulator:
         self.close()
 
     def __del__(self) -> None:
-        # BulletClient disconnects in its own __del__; just mark ourselves closed.
+        # the Client disconnects in its own __del__; just mark ourselves closed.
         self._closed = True
+
+
+class Client:
+    """One PyBullet connection: ``client.f(...)`` calls ``pybullet.f(..., physicsClientId=id)``.
+
+    Like pybullet_utils' BulletClient, but it connects without an ``options`` string (which
+    makes PyBullet print ``argv[0]=`` on every connect) and binds each function once instead
+    of on every attribute access, which matters in a 1 kHz loop.
+    """
+
+    def __init__(self, mode: int) -> None:
+        self._pid = os.getpid()
+        self._id = p.connect(mode)
+        if self._id < 0:
+            raise RuntimeError("could not connect to PyBullet")
+
+    @property
+    def id(self) -> int:
+        return self._id
+
+    def __getattr__(self, name: str):
+        attr = getattr(p, name)
+        if callable(attr) and name != "disconnect":
+            attr = functools.partial(attr, physicsClientId=self._id)
+            self.__dict__[name] = attr  # later lookups skip __getattr__
+        return attr
+
+    def disconnect(self) -> None:
+        if self._id >= 0:
+            cid, self._id = self._id, -1
+            p.disconnect(physicsClientId=cid)
+
+    def __getstate__(self):
+        raise TypeError("a PyBullet connection cannot be pickled")
+
+    def __del__(self) -> None:
+        if getattr(self, "_id", -1) >= 0 and self._pid == os.getpid():
+            try:
+                self.disconnect()
+            except p.error:
+                pass

@@ -20,7 +20,7 @@ def test_two_simulators_are_independent() -> None:
         assert np.linalg.norm(arm_a.q - q0) > 0.1
         np.testing.assert_array_equal(arm_b.q, q0)
         assert b.n_steps == 0 and a.n_steps == 200
-        assert a.client._client != b.client._client
+        assert a.client.id != b.client.id
 
 
 def test_close_is_idempotent() -> None:

@@ -26,6 +26,10 @@ COMMANDS: dict[tuple[str | None, str], tuple[str, str]] = {
         "touchloc.envs.bench_sim",
         "physics rate, exact contact torques and the momentum observer",
     ),
+    ("bench", "e2e"): (
+        "touchloc.envs.e2e",
+        "simulated collisions localized from the observer's τ̂, per touched link",
+    ),
     ("bench", "env"): ("touchloc.envs.bench_env", "environment steps per second per id"),
     (None, "demo"): ("touchloc.envs.demo", "one collision: detect, localize, recover, picture"),
     (None, "evaluate"): ("touchloc.training.evaluate", "evaluate a policy or baseline on an env"),

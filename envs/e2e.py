@@ -1,0 +1,153 @@
+"""End to end: simulated collisions, τ̂ from the momentum observer and sensor, localized.
+
+Each trial puts a sphere on the path a chosen link sweeps between two random configurations,
+drives the arm into it under computed-torque control, and hands the sensor's reading of the
+observer's estimate to the :class:`~touchloc.localize.Localizer`. The truth is PyBullet's own
+contact points on the arm (force-weighted mean) and the link they lie on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from touchloc.envs.arm import Arm
+from touchloc.envs.contacts import contacts
+from touchloc.envs.observer import MomentumObserver, TorqueSensor
+from touchloc.envs.scenarios import drive_into, obstacle_on_path
+from touchloc.envs.sim import Simulator
+
+
+@dataclass
+class PressResult:
+    """One trial: the link aimed at and touched, the localizer's answer, and the errors."""
+
+    target: str
+    true_link: str
+    est_link: str | None
+    detected: bool
+    p_W_true: np.ndarray
+    p_W_est: np.ndarray | None
+    error_m: float
+    force_N: float
+    in_region: bool
+
+
+def press_trial(
+    robot: str,
+    link: str,
+    localizer,
+    rng: np.random.Generator,
+    preset: str = "panda",
+    approach_s: float = 0.4,
+    hold_s: float = 0.15,
+    tries: int = 20,
+) -> PressResult:
+    """Drive ``link`` of ``robot`` into a sphere and localize from the observer's τ̂."""
+    with Simulator() as sim:
+        arm = Arm(sim, robot)
+        li = arm.link_index(link)
+        span = arm.upper - arm.lower
+        for _ in range(tries):
+            q0 = arm.lower + span * rng.uniform(0.25, 0.75, arm.dof)
+            step = rng.normal(size=arm.dof)
+            q1 = np.clip(q0 + 0.8 * step / np.linalg.norm(step), arm.lower + 0.1, arm.upper - 0.1)
+            at = rng.uniform(0.5, 0.8)
+            try:
+                obstacle_on_path(arm, li, q0, q1, radius=rng.uniform(0.02, 0.06), at=at)
+                break
+            except ValueError:
+                continue
+        else:
+            raise RuntimeError(f"could not place an obstacle on the path of {link}")
+        q_press = q0 + (at + 0.04) * (q1 - q0)
+        arm.reset(q0)
+        arm.hold(q0)
+        observer = MomentumObserver(arm)
+        sensor = TorqueSensor(arm.dof, preset, rng)
+        while not sensor.ready:  # tare at rest, as a robot does at start-up
+            sim.step()
+            sensor.read(observer.update())
+        tau_hat = np.zeros(arm.dof)
+        for _ in drive_into(arm, q0, q_press, approach_s, hold_s):
+            tau_hat = sensor.read(observer.update())
+        pts = contacts(arm)
+        q = arm.q.copy()
+    if not pts:
+        raise RuntimeError(f"no contact after driving {link} into the obstacle")
+    by_link: dict[str, list] = {}
+    for c in pts:
+        by_link.setdefault(c.link, []).append(c)
+    true_link = max(by_link, key=lambda k: sum(c.normal_force for c in by_link[k]))
+    on = by_link[true_link]
+    w = np.array([c.normal_force for c in on])
+    p_true = (w[:, None] * np.array([c.p_WC for c in on])).sum(0) / w.sum()
+    force = float(np.linalg.norm(sum(c.f_W for c in pts)))
+    est = localizer.localize(q, tau_hat)
+    if est.best is None:
+        return PressResult(link, true_link, None, False, p_true, None, np.inf, force, False)
+    err = float(np.linalg.norm(est.best.point_world - p_true))
+    inside = est.region.contains(true_link, p_true, tol=0.02)
+    return PressResult(link, true_link, est.best.link, bool(est.detected), p_true,
+                       est.best.point_world, err, force, inside)
+
+
+def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict[str, float]]:
+    """Per touched link: trials, correct-link %, within-``tol_m`` %, median error (mm)."""
+    out: dict[str, dict[str, float]] = {}
+    for link in sorted({r.true_link for r in results}):
+        rs = [r for r in results if r.true_link == link]
+        ok = [r for r in rs if r.est_link == r.true_link]
+        errs = np.array([r.error_m for r in rs])
+        out[link] = {
+            "trials": float(len(rs)),
+            "correct_link_pct": 100.0 * len(ok) / len(rs),
+            "within_tol_pct": 100.0 * float(np.mean(errs <= tol_m)),
+            "err_mm_median": 1e3 * float(np.median(errs)),
+            "detected_pct": 100.0 * float(np.mean([r.detected for r in rs])),
+        }
+    return out
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--robot", default="curved", help="shipped robot name or URDF path")
+    p.add_argument("--links", nargs="+", default=["link5", "link6", "link7"],
+                   help="links to drive into obstacles")
+    p.add_argument("--trials", type=int, default=20, help="trials per link")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--preset", default="panda", help="sensor preset: ideal | panda")
+    p.add_argument("--surface", default="visual", help="localization surface: visual | collision")
+    p.add_argument("--strategy", default=None, help="localizer strategy (default: its own)")
+    p.add_argument("--json", default=None, help="write per-link results as JSON here")
+
+
+def run(args) -> int:
+    import json
+
+    from tqdm import tqdm
+
+    from touchloc.envs.arm import resolve_urdf
+    from touchloc.envs.observer import sensor_spec
+    from touchloc.localize import Localizer, RobotModel
+
+    model = RobotModel.from_urdf(resolve_urdf(args.robot), surface=args.surface)
+    kw = {"strategy": args.strategy} if args.strategy else {}
+    loc = Localizer(model, friction=0.5, noise_std=sensor_spec(args.preset).noise_std, **kw)
+    rng = np.random.default_rng(args.seed)
+    print(f"touchloc bench e2e: {args.robot}, {args.surface} surface, sensor {args.preset}, "
+          f"{args.trials} trials per link, seed {args.seed}")
+    results = []
+    for link in tqdm(args.links, desc="links", leave=False):
+        for _ in tqdm(range(args.trials), desc=link, leave=False):
+            results.append(press_trial(args.robot, link, loc, rng, preset=args.preset))
+    table = summarize(results)
+    print(f"\n {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'within 2 cm %':>13s}"
+          f" {'median err mm':>13s} {'detected %':>10s}")
+    for link, r in table.items():
+        print(f" {link:14s} {r['trials']:6.0f} {r['correct_link_pct']:12.1f} "
+              f"{r['within_tol_pct']:13.1f} {r['err_mm_median']:13.1f} {r['detected_pct']:10.1f}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"robot": args.robot, "seed": args.seed, "links": table}, f, indent=2)
+    return 0
