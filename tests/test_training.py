@@ -1,0 +1,139 @@
+"""Training machinery: a short run end to end, save/load round trip, config errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from touchloc.training import config as cfgmod  # noqa: E402
+from touchloc.training.policy import SB3Policy  # noqa: E402
+from touchloc.training.train import train  # noqa: E402
+
+STAND_IN = "Pendulum-v1"  # a tiny continuous-control env: tests the machinery, not the task
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    return train(
+        STAND_IN,
+        "ppo",
+        config=None,
+        timesteps=2048,
+        seed=3,
+        out=out,
+        n_envs=2,  # exercises SubprocVecEnv and the eval-frequency division
+        overrides={"n_steps": 256, "batch_size": 128, "n_epochs": 2},
+        eval_freq=1024,
+        eval_episodes=2,
+        checkpoint_freq=1024,
+        progress=False,
+    )
+
+
+def test_run_directory_holds_everything(run_dir):
+    for name in ("model.zip", "vecnormalize.pkl", "config.yaml", "metrics.json"):
+        assert (run_dir / name).is_file(), name
+    assert (run_dir / "learning_curve.png").stat().st_size > 1000
+    assert list((run_dir / "checkpoints").glob("*.zip"))
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["seed"] == 3 and metrics["timesteps"] >= 2048
+    # eval every 1024 env steps with 2 envs -> evaluations at 1024 and 2048
+    assert metrics["eval_timesteps"] == [1024, 2048]
+    cfg = cfgmod.load(run_dir / "config.yaml", "ppo", STAND_IN)  # resolved config re-reads
+    assert cfg.hyperparams["n_steps"] == 256 and cfg.n_envs == 2
+
+
+def test_save_load_round_trip_gives_identical_actions(tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: gym.make(STAND_IN)]))
+    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(256)
+    model.save(tmp_path / "model.zip")
+    venv.save(str(tmp_path / "vecnormalize.pkl"))
+    loaded = SB3Policy(tmp_path)
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(20, 3)).astype(np.float32) * [1, 1, 8]
+    for o in obs:
+        want, _ = model.predict(venv.normalize_obs(o[None]), deterministic=True)
+        np.testing.assert_array_equal(loaded.act(o), want[0])
+    assert loaded.obs_rms is not None
+
+
+def test_policy_on_plain_env_is_deterministic(run_dir):
+    import gymnasium as gym
+
+    policy = SB3Policy(run_dir)
+    assert policy.env_id == STAND_IN
+
+    def rollout() -> list[float]:
+        env = gym.make(STAND_IN)
+        obs, _ = env.reset(seed=7)
+        policy.reset()
+        total = []
+        for _ in range(50):
+            obs, r, *_ = env.step(policy.act(obs))
+            total.append(float(r))
+        return total
+
+    assert rollout() == rollout()
+
+
+def test_bad_config_key_is_named(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("touchloc/X-v0:\n  n_envs: 1\n  learning_rat: 3.0e-4\n")
+    with pytest.raises(cfgmod.ConfigError, match="learning_rat"):
+        cfgmod.load(path, "ppo", "touchloc/X-v0")
+    with pytest.raises(cfgmod.ConfigError, match="train_freq"):  # a SAC key is not a PPO key
+        cfgmod.resolve({"train_freq": 1}, "ppo")
+
+
+def test_unknown_algo_is_named():
+    with pytest.raises(cfgmod.ConfigError, match="'a2cx'.*ppo, sac"):
+        cfgmod.load(None, "a2cx")
+
+
+def test_cli_reports_config_errors(tmp_path, capsys):
+    from touchloc.cli import main
+
+    path = tmp_path / "bad.yaml"
+    path.write_text("n_envs: 1\nbogus_key: 1\n")
+    assert main(["train", "--env", STAND_IN, "--config", str(path), "--out", str(tmp_path)]) == 2
+    assert "bogus_key" in capsys.readouterr().err
+    assert main(["train", "--env", STAND_IN, "--algo", "dqnx", "--out", str(tmp_path)]) == 2
+    assert "dqnx" in capsys.readouterr().err
+
+
+def test_zoo_style_values_resolve():
+    cfg = cfgmod.resolve(
+        {
+            "policy_kwargs": "dict(net_arch=[32, 32], activation_fn=nn.Tanh)",
+            "normalize": "dict(norm_obs=True, norm_reward=False)",
+            "learning_rate": "lin_3e-4",
+        },
+        "ppo",
+    )
+    kw = cfgmod.algo_kwargs(cfg)
+    assert kw["policy_kwargs"]["net_arch"] == [32, 32]
+    assert kw["policy_kwargs"]["activation_fn"].__name__ == "Tanh"
+    assert kw["learning_rate"](0.5) == pytest.approx(1.5e-4)
+    assert cfg.normalize == {"norm_obs": True, "norm_reward": False}
+
+
+def test_shipped_configs_are_valid():
+    from pathlib import Path
+
+    import touchloc.training
+
+    root = Path(touchloc.training.__file__).parent / "configs"
+    for path in sorted(root.glob("*.yaml")):
+        env, _, algo = path.stem.rpartition("-")
+        cfg = cfgmod.load(path, algo, f"touchloc/{env}")
+        cfgmod.algo_kwargs(cfg)
+        assert cfg.n_envs <= 2  # the shared 2-core machine

@@ -1,0 +1,223 @@
+"""Training configs: rl-baselines3-zoo style YAML, validated against the algorithm.
+
+A config file holds one mapping keyed by env id (exactly what ``rl_zoo3.train -conf`` reads), or a
+flat mapping of hyperparameters. Zoo's own keys (``n_envs``, ``n_timesteps``, ``policy``,
+``normalize``) are separated from the algorithm's keyword arguments; every other key must be a
+parameter of the algorithm's constructor, so a typo fails before training instead of after it.
+
+This module does not import torch or stable-baselines3 at import time.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+ALGOS = ("ppo", "sac")
+# keys rl_zoo3 strips before building the algorithm; we support the ones that matter here
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize")
+# set by the trainer itself, so a config must not carry them
+RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
+# what a run directory's config.yaml records beside the config; ignored when it is read back
+RUN_KEYS = ("algo", "env", "seed", "env_kwargs", "n_timesteps_run")
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used: unknown algo, unknown key, bad value."""
+
+
+@dataclass
+class TrainConfig:
+    """A resolved config: zoo settings plus the algorithm's keyword arguments."""
+
+    algo: str
+    n_envs: int = 1
+    n_timesteps: int = 100_000
+    policy: str = "MlpPolicy"
+    normalize: dict[str, Any] | None = field(
+        default_factory=lambda: {"norm_obs": True, "norm_reward": True}
+    )
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    source: str | None = None
+
+    def as_yaml_dict(self) -> dict[str, Any]:
+        """The config as plain YAML data (what the run directory records)."""
+        return {
+            "algo": self.algo,
+            "n_envs": self.n_envs,
+            "n_timesteps": self.n_timesteps,
+            "policy": self.policy,
+            "normalize": dict(self.normalize),
+            **self.hyperparams,
+        }
+
+
+def algo_class(algo: str) -> type:
+    """The stable-baselines3 class for ``algo`` ("ppo" or "sac")."""
+    name = algo.lower()
+    if name not in ALGOS:
+        raise ConfigError(f"unknown algo {algo!r}; choose one of: {', '.join(ALGOS)}")
+    import stable_baselines3
+
+    return getattr(stable_baselines3, name.upper())
+
+
+def env_short_name(env_id: str) -> str:
+    """``touchloc/PlanarArmRecovery-v0`` -> ``PlanarArmRecovery-v0`` (file-name safe)."""
+    return env_id.split("/")[-1]
+
+
+def default_config_path(env_id: str, algo: str) -> Path | None:
+    """The shipped config for (env, algo), or None if there is none."""
+    name = f"{env_short_name(env_id)}-{algo.lower()}.yaml"
+    path = Path(str(resources.files("touchloc.training"))) / "configs" / name
+    return path if path.is_file() else None
+
+
+def _section(data: Any, env_id: str, path: str) -> dict[str, Any]:
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: expected a mapping, got {type(data).__name__}")
+    # zoo layout: {env_id: {...}}; accept the short name as well
+    for key in (env_id, env_short_name(env_id)):
+        if key in data and isinstance(data[key], Mapping):
+            return dict(data[key])
+    nested = [k for k, v in data.items() if isinstance(v, Mapping) and "/" in str(k)]
+    if nested:
+        raise ConfigError(f"{path}: no section for env {env_id!r} (found {', '.join(nested)})")
+    return dict(data)
+
+
+def _namespace() -> dict[str, Any]:
+    import torch as th
+    from torch import nn
+
+    return {"__builtins__": {}, "dict": dict, "list": list, "nn": nn, "th": th, "torch": th}
+
+
+def _evaluate(text: str, key: str, path: str) -> Any:
+    # zoo writes policy_kwargs / normalize as Python expressions such as "dict(net_arch=[64])"
+    try:
+        return eval(text, _namespace())  # noqa: S307 - restricted namespace, trusted file
+    except Exception as exc:
+        raise ConfigError(f"{path}: cannot parse {key}={text!r}: {exc}") from exc
+
+
+def _schedule(value: Any, key: str, path: str) -> Any:
+    # zoo's "lin_3e-4": linear decay from the value to 0 over training
+    if isinstance(value, str) and value.startswith("lin_"):
+        try:
+            start = float(value[4:])
+        except ValueError as exc:
+            raise ConfigError(f"{path}: bad schedule {key}={value!r}") from exc
+        return _Linear(start)
+    return value
+
+
+class _Linear:
+    """Picklable linear schedule (a closure would not survive model.save / load)."""
+
+    def __init__(self, start: float) -> None:
+        self.start = start
+
+    def __call__(self, progress_remaining: float) -> float:
+        return progress_remaining * self.start
+
+    def __repr__(self) -> str:
+        return f"lin_{self.start}"
+
+
+def _normalize(value: Any, path: str) -> dict[str, Any] | None:
+    if isinstance(value, str):
+        value = _evaluate(value, "normalize", path)
+    if value is True:
+        return {"norm_obs": True, "norm_reward": True}
+    if value is False or value is None:
+        return None
+    if isinstance(value, Mapping):
+        allowed = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"}
+        bad = sorted(set(value) - allowed)
+        if bad:
+            raise ConfigError(f"{path}: unknown normalize key(s) {bad}; allowed: {sorted(allowed)}")
+        return dict(value)
+    raise ConfigError(f"{path}: normalize must be a bool, a mapping or 'dict(...)', got {value!r}")
+
+
+def resolve(
+    raw: Mapping[str, Any], algo: str, env_id: str = "", path: str = "<config>"
+) -> TrainConfig:
+    """Validate a raw config mapping for ``algo`` and return the resolved config."""
+    cls = algo_class(algo)
+    data = _section(raw, env_id, path)
+    for key in RUN_KEYS:
+        data.pop(key, None)
+    params = set(inspect.signature(cls.__init__).parameters) - {"self", "policy"}
+    valid = sorted((params - set(RESERVED)) | set(ZOO_KEYS))
+    unknown = [k for k in data if k not in valid]
+    if unknown:
+        raise ConfigError(
+            f"{path}: unknown key(s) {', '.join(map(repr, unknown))} for {algo.upper()}; "
+            f"valid keys: {', '.join(valid)}"
+        )
+    cfg = TrainConfig(algo=algo.lower(), source=path)
+    if "n_envs" in data:
+        cfg.n_envs = int(data.pop("n_envs"))
+    if "n_timesteps" in data:
+        cfg.n_timesteps = int(float(data.pop("n_timesteps")))
+    if "policy" in data:
+        cfg.policy = str(data.pop("policy"))
+    if "normalize" in data:
+        cfg.normalize = _normalize(data.pop("normalize"), path)  # type: ignore[assignment]
+    if cfg.n_envs < 1 or cfg.n_timesteps < 1:
+        raise ConfigError(f"{path}: n_envs and n_timesteps must be positive")
+    cfg.hyperparams = data
+    return cfg
+
+
+def load(path: str | Path | None, algo: str, env_id: str = "") -> TrainConfig:
+    """Read and resolve a config file; ``None`` means SB3's defaults."""
+    algo_class(algo)  # unknown algo fails first, even without a file
+    if path is None:
+        return resolve({}, algo, env_id, "<defaults>")
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    with open(path) as fh:
+        try:
+            raw = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    return resolve(raw or {}, algo, env_id, str(path))
+
+
+def algo_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """The config's hyperparameters as constructor kwargs (expressions and schedules resolved)."""
+    kwargs: dict[str, Any] = {}
+    src = cfg.source or "<config>"
+    for key, value in cfg.hyperparams.items():
+        if key == "policy_kwargs" and isinstance(value, str):
+            value = _evaluate(value, key, src)
+        elif key == "train_freq" and isinstance(value, list):
+            value = tuple(value)
+        elif key in ("learning_rate", "clip_range", "clip_range_vf"):
+            value = _schedule(value, key, src)
+        kwargs[key] = value
+    pk = kwargs.get("policy_kwargs")
+    if pk is not None:
+        if not isinstance(pk, Mapping):
+            raise ConfigError(f"{src}: policy_kwargs must be a mapping or 'dict(...)'")
+        pk = dict(pk)
+        # a YAML mapping spells classes as strings: activation_fn: nn.Tanh
+        for key in ("activation_fn", "optimizer_class"):
+            if isinstance(pk.get(key), str):
+                pk[key] = _evaluate(pk[key], f"policy_kwargs.{key}", src)
+        kwargs["policy_kwargs"] = pk
+    return kwargs
+

@@ -1,0 +1,147 @@
+"""Trained policies behind the baselines' interface: ``act(obs) -> action`` and ``reset()``.
+
+:class:`SB3Policy` loads a stable-baselines3 model and applies the observation statistics its
+``VecNormalize`` saved, so a policy runs on a plain (unwrapped, unvectorized) env exactly as it did
+in training. :func:`resolve_policy` accepts a run directory, a ``model.zip``, or the name of a
+shipped policy (``training/policies/<Env>-<algo>[-<localization>]``).
+"""
+
+from __future__ import annotations
+
+import pickle
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from touchloc.training import config as cfgmod
+
+STATS_NAMES = {"model.zip": "vecnormalize.pkl", "best_model.zip": "best_vecnormalize.pkl"}
+
+
+def policies_dir() -> Path:
+    """Where the shipped policies live (``touchloc.training/policies``)."""
+    return Path(str(resources.files("touchloc.training"))) / "policies"
+
+
+def shipped_policies(env_id: str | None = None) -> list[Path]:
+    """Shipped policy directories, optionally only those trained on ``env_id``."""
+    root = policies_dir()
+    if not root.is_dir():
+        return []
+    found = sorted(p for p in root.iterdir() if (p / "model.zip").is_file())
+    if env_id is None:
+        return found
+    return [p for p in found if _read_config(p).get("env") == env_id]
+
+
+def default_policy(env_id: str) -> Path:
+    """The shipped policy an env's demo and evaluation use by default (PPO, default sensing)."""
+    short = cfgmod.env_short_name(env_id)
+    for name in (f"{short}-ppo", f"{short}-sac"):
+        if (policies_dir() / name / "model.zip").is_file():
+            return policies_dir() / name
+    found = shipped_policies(env_id)
+    if not found:
+        raise FileNotFoundError(f"no shipped policy for {env_id!r} in {policies_dir()}")
+    return found[0]
+
+
+def resolve_policy(spec: str | Path) -> Path:
+    """A policy spec -> the path of its ``model.zip``.
+
+    ``spec`` is a model file, a run/policy directory, a shipped policy's name, or an env id
+    (its default shipped policy).
+    """
+    path = Path(spec)
+    if path.is_file():
+        return path
+    if path.is_dir() and (path / "model.zip").is_file():
+        return path / "model.zip"
+    shipped = policies_dir() / str(spec)
+    if (shipped / "model.zip").is_file():
+        return shipped / "model.zip"
+    if "/" in str(spec) and not path.exists():
+        try:
+            return default_policy(str(spec)) / "model.zip"
+        except FileNotFoundError:
+            pass
+    names = ", ".join(p.name for p in shipped_policies()) or "none"
+    raise FileNotFoundError(f"no policy at {spec!r} (shipped policies: {names})")
+
+
+def _read_config(run_dir: Path) -> dict[str, Any]:
+    path = run_dir / "config.yaml"
+    return yaml.safe_load(path.read_text()) if path.is_file() else {}
+
+
+class SB3Policy:
+    """A saved SB3 model plus its observation normalization, acting on raw observations."""
+
+    def __init__(self, spec: str | Path, deterministic: bool = True) -> None:
+        import torch
+
+        from touchloc.training.config import algo_class
+
+        self.path = resolve_policy(spec)
+        self.config = _read_config(self.path.parent)
+        algo = self.config.get("algo") or _guess_algo(self.path)
+        torch.set_num_threads(1)  # an env-step-sized forward pass gains nothing from threads
+        # schedules are not needed to act; skipping them avoids unpickling training-only objects
+        custom = {"learning_rate": 0.0, "lr_schedule": lambda _: 0.0, "clip_range": lambda _: 0.0}
+        self.model = algo_class(algo).load(str(self.path), device="cpu", custom_objects=custom)
+        self.algo = algo
+        self.deterministic = deterministic
+        self.obs_rms = None
+        stats = self.path.parent / STATS_NAMES.get(self.path.name, "vecnormalize.pkl")
+        if stats.is_file():
+            with open(stats, "rb") as fh:
+                vn = pickle.load(fh)  # VecNormalize without its venv: statistics only
+            if vn.norm_obs:
+                self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
+
+    @property
+    def name(self) -> str:
+        """A short label: the policy directory's name."""
+        return self.path.parent.name
+
+    @property
+    def env_id(self) -> str | None:
+        """The env the policy was trained on, if its config says."""
+        return self.config.get("env")
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The env kwargs of training (e.g. ``localization``)."""
+        return dict(self.config.get("env_kwargs") or {})
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        """Apply the training-time observation statistics."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if self.obs_rms is None:
+            return obs
+        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def reset(self) -> None:
+        """Start of an episode (the MLP policies are stateless)."""
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action for one raw observation."""
+        action, _ = self.model.predict(self.normalize(obs), deterministic=self.deterministic)
+        return action
+
+
+def _guess_algo(path: Path) -> str:
+    import zipfile
+
+    with zipfile.ZipFile(path) as zf:
+        data = zf.read("data").decode()
+    return "sac" if "SACPolicy" in data else "ppo"
+
+
+def load_policy(spec: str | Path, deterministic: bool = True) -> SB3Policy:
+    """Load a trained policy (see :func:`resolve_policy` for what ``spec`` may be)."""
+    return SB3Policy(spec, deterministic=deterministic)

@@ -1,0 +1,392 @@
+"""Train a recovery policy with stable-baselines3: ``touchloc train --env ID --algo ppo``.
+
+A run directory receives ``model.zip``, ``vecnormalize.pkl`` (observation statistics),
+``config.yaml`` (the resolved config, seed and env kwargs), ``metrics.json``, ``evaluations.npz``,
+``best_model.zip`` (+ ``best_vecnormalize.pkl``), ``checkpoints/`` and ``learning_curve.png``.
+
+torch and stable-baselines3 are imported inside the functions, so ``touchloc --help`` and the
+core package never load them. Vectorized training uses ``SubprocVecEnv``; a script that calls
+:func:`train` with ``n_envs > 1`` must guard its entry point with ``if __name__ == "__main__":``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from touchloc.training import config as cfgmod
+
+LOCALIZATIONS = ("estimate", "oracle", "none")
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **_: Any):
+    """Create one env; module-level so ``SubprocVecEnv`` workers can unpickle it by reference."""
+    import gymnasium as gym
+
+    if env_id.startswith("touchloc/"):
+        import touchloc.envs  # noqa: F401 - registers the ids (also inside worker processes)
+    return gym.make(env_id, **(env_kwargs or {}))
+
+
+def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: str | None):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factory = functools.partial(make_env, env_id, env_kwargs)
+    cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
+    return make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=cls, monitor_dir=monitor_dir)
+
+
+def _callbacks(run_dir: Path, eval_env, n_envs: int, total: int, opts: dict[str, Any]):
+    from stable_baselines3.common.callbacks import (
+        BaseCallback,
+        CallbackList,
+        CheckpointCallback,
+        EvalCallback,
+    )
+
+    class SaveBestStats(BaseCallback):
+        """Keep the normalization statistics that belong to best_model.zip."""
+
+        def _on_step(self) -> bool:
+            vn = self.model.get_vec_normalize_env()
+            if vn is not None:
+                vn.save(str(run_dir / "best_vecnormalize.pkl"))
+            return True
+
+    class Progress(BaseCallback):
+        """A plain tqdm bar (SB3's own bar needs ``rich``, which we do not depend on)."""
+
+        def _on_training_start(self) -> None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="step", dynamic_ncols=True, smoothing=0.05)
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    # the frequencies count calls, and one call steps every env: divide by n_envs
+    evaluate = EvalCallback(
+        eval_env,
+        n_eval_episodes=opts["eval_episodes"],
+        eval_freq=max(opts["eval_freq"] // n_envs, 1),
+        log_path=str(run_dir),
+        best_model_save_path=str(run_dir),
+        deterministic=True,
+        callback_on_new_best=SaveBestStats(),
+        verbose=opts["verbose"],
+    )
+    callbacks = [evaluate]
+    if opts["checkpoint_freq"] > 0:
+        callbacks.append(
+            CheckpointCallback(
+                save_freq=max(opts["checkpoint_freq"] // n_envs, 1),
+                save_path=str(run_dir / "checkpoints"),
+                name_prefix="model",
+                save_vecnormalize=True,
+            )
+        )
+    if opts["progress"]:
+        callbacks.append(Progress())
+    return CallbackList(callbacks)
+
+
+def default_run_dir(env_id: str, algo: str, seed: int, localization: str | None) -> Path:
+    """``runs/<Env>-<algo>[-<localization>]-s<seed>`` under the current directory."""
+    loc = f"-{localization}" if localization else ""
+    return Path("runs") / f"{cfgmod.env_short_name(env_id)}-{algo}{loc}-s{seed}"
+
+
+def train(
+    env_id: str,
+    algo: str = "ppo",
+    config: str | Path | None | bool = True,
+    timesteps: int | None = None,
+    seed: int = 0,
+    out: str | Path | None = None,
+    n_envs: int | None = None,
+    localization: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    eval_freq: int = 10_000,
+    eval_episodes: int = 20,
+    checkpoint_freq: int = 50_000,
+    threads: int = 1,
+    tensorboard: bool | None = None,
+    progress: bool = True,
+    verbose: int = 0,
+) -> Path:
+    """Train ``algo`` on ``env_id`` and return the run directory.
+
+    ``config=True`` uses the shipped ``training/configs/<Env>-<algo>.yaml`` if there is one (SB3
+    defaults otherwise), a path uses that file, ``None``/``False`` uses SB3 defaults.
+    ``overrides`` replace config keys (validated like the file).
+    """
+    algo = algo.lower()
+    cls = cfgmod.algo_class(algo)
+    if config is True:
+        config = cfgmod.default_config_path(env_id, algo)
+    cfg = cfgmod.load(config or None, algo, env_id)
+    if overrides:
+        merged = {**cfg.as_yaml_dict(), **overrides}
+        cfg = cfgmod.resolve(merged, algo, env_id, f"{cfg.source} + overrides")
+    if localization is not None and localization not in LOCALIZATIONS:
+        raise cfgmod.ConfigError(
+            f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
+        )
+    n_envs = n_envs or cfg.n_envs
+    total = int(timesteps or cfg.n_timesteps)
+    env_kwargs = {"localization": localization} if localization else {}
+    run_dir = Path(out) if out else default_run_dir(env_id, algo, seed, localization)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    # one thread per process is fastest on a small machine; workers inherit the env vars
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, str(threads))
+    import torch
+
+    torch.set_num_threads(threads)
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    set_random_seed(seed)
+    resolved = {
+        "env": env_id,
+        "seed": seed,
+        "env_kwargs": env_kwargs,
+        "n_timesteps_run": total,
+        **cfg.as_yaml_dict(),
+        "n_envs": n_envs,
+    }
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+
+    venv = _vec_env(env_id, n_envs, seed, env_kwargs, str(run_dir / "monitor"))
+    eval_env = _vec_env(env_id, 1, seed + 10_000, env_kwargs, None)
+    if cfg.normalize is not None:
+        venv = VecNormalize(venv, **cfg.normalize)
+        eval_norm = {k: v for k, v in cfg.normalize.items() if k != "norm_reward"}
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
+    tb = tensorboard
+    if tb is None:
+        tb = _has("tensorboard")
+    elif tb and not _has("tensorboard"):
+        print("touchloc train: tensorboard is not installed; not logging to it", file=sys.stderr)
+        tb = False
+    try:
+        model = cls(
+            cfg.policy,
+            venv,
+            seed=seed,
+            device="cpu",
+            verbose=verbose,
+            tensorboard_log=str(run_dir / "tb") if tb else None,
+            **cfgmod.algo_kwargs(cfg),
+        )
+        opts = {
+            "eval_freq": eval_freq,
+            "eval_episodes": eval_episodes,
+            "checkpoint_freq": checkpoint_freq,
+            "progress": progress,
+            "verbose": verbose,
+        }
+        t0 = time.perf_counter()
+        callbacks = _callbacks(run_dir, eval_env, n_envs, total, opts)
+        model.learn(total_timesteps=total, callback=callbacks)
+        wall = time.perf_counter() - t0
+        model.save(str(run_dir / "model.zip"))
+        if isinstance(venv, VecNormalize):
+            venv.save(str(run_dir / "vecnormalize.pkl"))
+    finally:
+        venv.close()
+        eval_env.close()
+    metrics = _metrics(run_dir, resolved, wall, model.num_timesteps)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    plot_learning_curve(run_dir)
+    return run_dir
+
+
+def _has(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+def _metrics(run_dir: Path, resolved: dict, wall: float, steps: int) -> dict[str, Any]:
+    import numpy as np
+
+    out: dict[str, Any] = {
+        "env": resolved["env"],
+        "algo": resolved["algo"],
+        "seed": resolved["seed"],
+        "env_kwargs": resolved["env_kwargs"],
+        "timesteps": int(steps),
+        "wall_time_s": round(wall, 1),
+        "steps_per_s": round(steps / max(wall, 1e-9), 1),
+    }
+    path = run_dir / "evaluations.npz"
+    if path.is_file():
+        ev = np.load(path)
+        out["eval_timesteps"] = ev["timesteps"].tolist()
+        out["eval_mean_reward"] = ev["results"].mean(axis=1).round(4).tolist()
+        if "successes" in ev and ev["successes"].size:
+            out["eval_success_rate"] = ev["successes"].mean(axis=1).round(4).tolist()
+        out["final_eval_mean_reward"] = out["eval_mean_reward"][-1]
+        out["best_eval_mean_reward"] = max(out["eval_mean_reward"])
+        if "eval_success_rate" in out:
+            out["final_eval_success_rate"] = out["eval_success_rate"][-1]
+    return out
+
+
+def _monitor_curve(run_dir: Path):
+    import numpy as np
+
+    rows = []
+    for f in sorted((run_dir / "monitor").glob("*.monitor.csv")):
+        data = np.genfromtxt(f, delimiter=",", skip_header=2, ndmin=2)
+        if data.size:
+            rows.append(data[:, :3])
+    if not rows:
+        return None
+    # columns r, l, t: order the episodes of all envs by wall time, count steps across them
+    data = np.concatenate(rows)
+    data = data[np.argsort(data[:, 2])]
+    return np.cumsum(data[:, 1]), data[:, 0]
+
+
+def plot_learning_curve(run_dir: str | Path) -> Path:
+    """Write ``learning_curve.png``: training episode return and eval return/success vs steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    run_dir = Path(run_dir)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    train_curve = _monitor_curve(run_dir)
+    if train_curve is not None:
+        x, r = train_curve
+        k = max(1, len(r) // 50)
+        smooth = np.convolve(r, np.ones(k) / k, mode="valid")
+        ax.plot(x[k - 1 :], smooth, color="0.6", label=f"train (mean of {k})")
+    if "eval_timesteps" in metrics:
+        ax.plot(metrics["eval_timesteps"], metrics["eval_mean_reward"], "o-", label="eval")
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("episode return")
+    ax.legend(loc="lower right")
+    if "eval_success_rate" in metrics:
+        ax2.plot(metrics["eval_timesteps"], metrics["eval_success_rate"], "o-", color="C2")
+        ax2.set_ylim(-0.02, 1.02)
+    ax2.set_xlabel("timesteps")
+    ax2.set_ylabel("eval success rate")
+    title = f"{metrics['env']} {metrics['algo'].upper()} seed {metrics['seed']}"
+    if metrics.get("env_kwargs"):
+        title += " " + ", ".join(f"{k}={v}" for k, v in metrics["env_kwargs"].items())
+    fig.suptitle(f"{title} ({metrics['wall_time_s']:.0f} s)")
+    fig.tight_layout()
+    path = run_dir / "learning_curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _parse_override(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    return key.strip(), yaml.safe_load(value)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``touchloc train``."""
+    parser.add_argument("--env", required=True, help="env id, e.g. touchloc/PlanarArmRecovery-v0")
+    parser.add_argument("--algo", default="ppo", help="ppo or sac (default ppo)")
+    parser.add_argument(
+        "--config",
+        default=None,
+        help="YAML config (default: training/configs/<Env>-<algo>.yaml if shipped)",
+    )
+    parser.add_argument("--timesteps", type=int, default=None, help="override n_timesteps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out", default=None, help="run directory (default runs/<Env>-<algo>-s<seed>)"
+    )
+    parser.add_argument("--n-envs", type=int, default=None, help="parallel envs (override n_envs)")
+    parser.add_argument("--localization", choices=LOCALIZATIONS, default=None)
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        metavar="KEY=VALUE",
+        type=_parse_override,
+        action="append",
+        default=[],
+        help="override one config key (YAML value), e.g. --set learning_rate=1e-4",
+    )
+    parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="0 disables")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument(
+        "--tensorboard",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="log to <run>/tb (default: if tensorboard is installed)",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("-v", "--verbose", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``touchloc train``."""
+    try:
+        run_dir = train(
+            args.env,
+            args.algo,
+            config=args.config if args.config else True,
+            timesteps=args.timesteps,
+            seed=args.seed,
+            out=args.out,
+            n_envs=args.n_envs,
+            localization=args.localization,
+            overrides=dict(args.overrides),
+            eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes,
+            checkpoint_freq=args.checkpoint_freq,
+            threads=args.threads,
+            tensorboard=args.tensorboard,
+            progress=not args.no_progress,
+            verbose=args.verbose,
+        )
+    except cfgmod.ConfigError as exc:
+        print(f"touchloc train: {exc}", file=sys.stderr)
+        return 2
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    summary = {k: metrics.get(k) for k in ("timesteps", "wall_time_s", "steps_per_s")}
+    for key in ("final_eval_mean_reward", "final_eval_success_rate"):
+        if key in metrics:
+            summary[key] = metrics[key]
+    print(f"run directory: {run_dir}")
+    print(json.dumps(summary))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m touchloc.training.train")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":  # SubprocVecEnv re-imports this module in its workers
+    sys.exit(main())
