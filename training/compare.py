@@ -1,0 +1,282 @@
+"""``touchloc compare --env ID``: every baseline and policy under every localization mode.
+
+One table (markdown and CSV) and one bar plot: success rate, peak force, time to separation and
+re-contact rate, each with a 95 % confidence interval — Wilson for rates, a percentile bootstrap
+for medians. Every row runs the same episodes (same seed), so rows differ only by the agent and
+by what it is told about the contact.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LOCALIZATIONS = ("none", "estimate", "oracle")
+Z95 = 1.959963984540054
+# (column, per-episode key, kind, label)
+METRICS = (
+    ("success_rate", "success", "rate", "success rate"),
+    ("peak_force_median", "peak_force", "median", "peak force (N)"),
+    ("time_to_separation_median", "time_to_separation", "median", "time to separation (s)"),
+    ("recontact_rate", "recontact", "rate", "re-contact rate"),
+)
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial rate (sound at 0 and 1, unlike the normal one)."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def bootstrap_median(
+    values: Sequence[float], n_boot: int = 2000, seed: int = 0, level: float = 0.95
+) -> tuple[float, float, float]:
+    """Median of the finite values and its percentile-bootstrap interval."""
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return (math.nan, math.nan, math.nan)
+    rng = np.random.default_rng(seed)
+    meds = np.median(x[rng.integers(0, x.size, size=(n_boot, x.size))], axis=1)
+    a = (1.0 - level) / 2.0
+    return (float(np.median(x)), float(np.quantile(meds, a)), float(np.quantile(meds, 1 - a)))
+
+
+def summarize(per_episode: dict[str, Sequence]) -> dict[str, Any]:
+    """Point estimates and 95 % intervals from per-episode values."""
+    out: dict[str, Any] = {}
+    for column, key, kind, _ in METRICS:
+        values = list(per_episode.get(key, []))
+        if kind == "rate":
+            flags = [bool(v) for v in values if v is not None]
+            k, n = sum(flags), len(flags)
+            lo, hi = wilson(k, n)
+            out[column] = (k / n) if n else math.nan
+        else:
+            out[column], lo, hi = bootstrap_median(values)
+            n = int(np.isfinite(np.asarray([v for v in values if v is not None], float)).sum())
+        out[f"{column}_ci"] = (lo, hi)
+        out[f"{column}_n"] = n
+    return out
+
+
+def _per_episode(result: dict[str, Any]) -> dict[str, list]:
+    """Per-episode lists from an ``evaluate`` result (its ``per_episode`` records)."""
+    records = result.get("per_episode")
+    if records is None:
+        raise KeyError("evaluate() result has no 'per_episode' records; cannot compute intervals")
+    if isinstance(records, dict):
+        return {k: list(v) for k, v in records.items()}
+    keys = {k for r in records for k in r}
+    return {k: [r.get(k) for r in records] for k in keys}
+
+
+def _obs_shape(env_id: str, localization: str) -> tuple[int, ...]:
+    import gymnasium as gym
+
+    import touchloc.envs  # noqa: F401 - registers the ids
+
+    env = gym.make(env_id, localization=localization)
+    try:
+        return tuple(env.observation_space.shape)
+    finally:
+        env.close()
+
+
+def agents(
+    env_id: str, baselines: Sequence[str] | None, policies: Sequence[str] | None
+) -> list[tuple[str, str, Any]]:
+    """(kind, name, factory) for each baseline and policy; a factory returns a fresh agent."""
+    from touchloc.training import baselines as bl
+    from touchloc.training.policy import SB3Policy, shipped_policies
+
+    out: list[tuple[str, str, Any]] = []
+    for name in baselines if baselines is not None else bl.BASELINES:
+        out.append(("baseline", name, name))
+    specs = list(policies) if policies is not None else [str(p) for p in shipped_policies(env_id)]
+    for spec in specs:
+        policy = SB3Policy(spec)
+        if policy.env_id not in (None, env_id):
+            print(f"compare: skipping {policy.name} (trained on {policy.env_id})", file=sys.stderr)
+            continue
+        out.append(("policy", policy.name, policy))
+    return out
+
+
+def compare(
+    env_id: str,
+    episodes: int = 100,
+    seed: int = 0,
+    baselines: Sequence[str] | None = None,
+    policies: Sequence[str] | None = None,
+    localizations: Sequence[str] = LOCALIZATIONS,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Evaluate every agent under every localization; one summarized row each."""
+    from touchloc.training.evaluate import evaluate
+
+    rows = []
+    shapes = {loc: _obs_shape(env_id, loc) for loc in localizations}
+    todo = [(a, loc) for a in agents(env_id, baselines, policies) for loc in localizations]
+    for (kind, name, agent), loc in todo:
+        if kind == "policy":
+            want = tuple(agent.model.observation_space.shape)
+            if shapes[loc] != want:
+                print(f"compare: {name} cannot see localization={loc} "
+                      f"(obs {shapes[loc]} vs {want})", file=sys.stderr)
+                continue
+        if progress:
+            print(f"compare: {name} localization={loc} ({episodes} episodes)", file=sys.stderr)
+        result = evaluate(env_id, agent, episodes, seed, localization=loc)
+        trained = agent.env_kwargs.get("localization", "default") if kind == "policy" else ""
+        row = {"agent": name, "kind": kind, "trained_with": trained, "localization": loc,
+               "episodes": result.get("episodes", episodes)}
+        row.update(summarize(_per_episode(result)))
+        rows.append(row)
+    return rows
+
+
+def _fmt(value: float, ci: tuple[float, float], digits: int) -> str:
+    if value is None or not np.isfinite(value):
+        return "—"
+    return f"{value:.{digits}f} [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+
+
+def markdown(rows: list[dict[str, Any]], env_id: str, episodes: int, seed: int) -> str:
+    """The comparison as a markdown table (95 % intervals in brackets)."""
+    head = ["agent", "trained with", "localization"] + [m[3] for m in METRICS]
+    lines = [
+        f"{env_id}: {episodes} episodes, seed {seed}; 95 % CI in brackets "
+        "(Wilson for rates, bootstrap for medians)",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "|".join("---" for _ in head) + "|",
+    ]
+    for r in rows:
+        cells = [r["agent"], r["trained_with"] or "—", r["localization"]]
+        for column, _, kind, _ in METRICS:
+            cells.append(_fmt(r[column], r[f"{column}_ci"], 2 if kind == "rate" else 2))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(rows: list[dict[str, Any]]) -> str:
+    """The comparison as CSV, one column per estimate and interval bound."""
+    cols = ["agent", "kind", "trained_with", "localization", "episodes"]
+    for column, *_ in METRICS:
+        cols += [column, f"{column}_lo", f"{column}_hi", f"{column}_n"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        line = [r[c] for c in cols[:5]]
+        for column, *_ in METRICS:
+            lo, hi = r[f"{column}_ci"]
+            line += [_round(r[column]), _round(lo), _round(hi), r[f"{column}_n"]]
+        w.writerow(line)
+    return buf.getvalue()
+
+
+def _round(x: float) -> float | str:
+    return "" if x is None or not np.isfinite(x) else round(float(x), 4)
+
+
+def plot(rows: list[dict[str, Any]], env_id: str, path: str | Path) -> Path:
+    """One figure, a panel per metric, bars per agent grouped by localization, CI whiskers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(r["agent"] for r in rows))
+    locs = [loc for loc in LOCALIZATIONS if any(r["localization"] == loc for r in rows)]
+    width = 0.8 / max(len(locs), 1)
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4.2 * len(METRICS), 3.8 + 0.1 * len(names)))
+    for ax, (column, _, kind, label) in zip(axes, METRICS):
+        for j, loc in enumerate(locs):
+            xs, ys, err = [], [], [[], []]
+            for i, name in enumerate(names):
+                r = next((r for r in rows if r["agent"] == name and r["localization"] == loc), None)
+                if r is None or not np.isfinite(r[column]):
+                    continue
+                lo, hi = r[f"{column}_ci"]
+                xs.append(i + (j - (len(locs) - 1) / 2) * width)
+                ys.append(r[column])
+                err[0].append(max(r[column] - lo, 0.0))
+                err[1].append(max(hi - r[column], 0.0))
+            ax.bar(xs, ys, width, yerr=err, capsize=2, label=f"localization={loc}", color=f"C{j}")
+        ax.set_xticks(range(len(names)))
+        ax.set_xticklabels(names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=10)
+        if kind == "rate":
+            ax.set_ylim(0, 1.05)
+    axes[0].legend(fontsize=8, loc="upper left")
+    fig.suptitle(f"{env_id} (95 % CI)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``touchloc compare``."""
+    parser.add_argument("--env", required=True)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--policy", action="append", default=None,
+        help="policy (run dir, model.zip or shipped name); repeatable; default: the shipped ones",
+    )
+    parser.add_argument("--baselines", default=None, help="comma list (default: all)")
+    parser.add_argument("--localizations", default=",".join(LOCALIZATIONS))
+    parser.add_argument("--out", default="compare", help="output directory")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``touchloc compare``."""
+    from touchloc.training.config import env_short_name
+
+    baselines = None if args.baselines is None else [b for b in args.baselines.split(",") if b]
+    locs = [loc for loc in args.localizations.split(",") if loc]
+    bad = [loc for loc in locs if loc not in LOCALIZATIONS]
+    if bad:
+        print(f"touchloc compare: unknown localization(s) {bad}; choose from {LOCALIZATIONS}",
+              file=sys.stderr)
+        return 2
+    rows = compare(args.env, args.episodes, args.seed, baselines, args.policy, locs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"compare-{env_short_name(args.env)}"
+    md = markdown(rows, args.env, args.episodes, args.seed)
+    stem.with_suffix(".md").write_text(md)
+    stem.with_suffix(".csv").write_text(to_csv(rows))
+    stem.with_suffix(".json").write_text(json.dumps(rows, indent=1, default=float))
+    plot(rows, args.env, stem.with_suffix(".png"))
+    print(md)
+    print(f"wrote {stem}.md, .csv, .json, .png")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m touchloc.training.compare")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
