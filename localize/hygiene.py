@@ -18,7 +18,7 @@ from numba import njit
 
 from touchloc.localize.hierarchy import cache_dir, surface_hash
 
-VERSION = 2
+VERSION = 3
 
 
 def merged_faces(triangles: np.ndarray, digits: int = 9) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +80,7 @@ def _winding(points, skip, tris, lo, hi, out):
         out[k] = s / (4.0 * np.pi)
 
 
-def buried_faces(triangles: np.ndarray, normals: np.ndarray, eps: float = 1e-4,
+def buried_faces(triangles: np.ndarray, normals: np.ndarray, eps: float = 1e-3,
                  min_faces: int = 8) -> np.ndarray:
     """Boolean mask (F,) of faces buried inside another part of the same surface.
 

@@ -64,9 +64,10 @@ class Region:
 
     points (M, 3) world contact points, links (M,) link names, faces (M,) face ids within
     their body, bodies (M,) body names; ``count`` counts every such face found even when the
-    arrays are capped (truncated). When the hierarchical search stops at its cap,
-    ``unresolved`` maps body name → face ids (k,) of clusters whose lower bound is still under
-    the threshold: they may or may not fit, and belong to the region's conservative hull.
+    arrays are capped (truncated). Past the cap, ``unresolved`` maps body name → face ids (k,)
+    not listed: for brute force the rest of the region, for the hierarchical search the faces
+    of clusters whose lower bound is still under the threshold (they may or may not fit: the
+    region's conservative hull).
     """
 
     points: np.ndarray
@@ -400,7 +401,7 @@ class Localizer:
 
     def _band(self, stat: float) -> float:
         # residuals this close to the best are exact ties (same wrench, other faces)
-        return 1e-9 * max(stat, 1e-300) + 1e-12
+        return 1e-11 * max(stat, 1e-300) + 1e-15
 
     def _brute_force(self, stat: float) -> Estimate:
         ix = self.index
@@ -418,9 +419,15 @@ class Localizer:
         pos = {int(g): i for i, g in enumerate(sel)}
         conf = self._link_confidence(r2, np.arange(len(r2)), best)
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
+        unlisted: dict[str, np.ndarray] = {}
+        if count > len(inside):
+            rest = order[len(inside):count]
+            for bi in np.unique(ix.face_body[rest]):
+                name = self.model.bodies[ix.bodies[bi]].name
+                unlisted[name] = ix.face_id[rest[ix.face_body[rest] == bi]]
         return self._finish(stat, top, r2[top], beta[[pos[int(g)] for g in top]], n_tie,
                             inside, beta[[pos[int(g)] for g in inside]], count,
-                            count > len(inside), {}, conf, stats)
+                            count > len(inside), unlisted, conf, stats)
 
     def _hierarchical(self, stat: float) -> Estimate:
         ix = self.index

@@ -1,0 +1,295 @@
+"""``touchloc bench mesh``: contact localization on mesh arms, per strategy.
+
+Random single contacts (a body chosen uniformly, a face by area among its searchable faces, a
+uniform point on it, a force of 10–30 N uniform inside the friction cone, μ = 0.5, q uniform
+within the joint limits), τ = Jᵀf from the model plus Gaussian noise. Prints, per true link,
+correct-link %, position error median/p90 (mm), region coverage (true face inside
+``est.region``, unresolved clusters included) and size; per strategy latency median/p99,
+NNLS solves and the agreement of hierarchical with brute force; and a scaling table over the
+same links remeshed (midpoint subdivision of the collision meshes) to ~1k/10k/100k faces.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from touchloc.localize.localizer import Localizer
+from touchloc.localize.model import RobotModel
+
+STRATS = ("hierarchical", "brute-force", "particle")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", default="panda",
+                        help="panda | curved | kuka | path to a URDF (default panda)")
+    parser.add_argument("--surface", default="visual", choices=("visual", "collision"))
+    parser.add_argument("--noise", type=float, nargs="+", default=[0.01, 0.05, 0.2],
+                        help="torque noise std levels, N·m")
+    parser.add_argument("--trials", type=int, default=500, help="contacts per noise level")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--strategies", nargs="+", default=list(STRATS), choices=STRATS)
+    parser.add_argument("--brute-trials", type=int, default=None,
+                        help="brute force on only the first N trials per noise level")
+    parser.add_argument("--scaling", type=int, default=20,
+                        help="queries per size in the scaling table (0: skip it)")
+    parser.add_argument("--scaling-sizes", type=int, nargs="+", default=[1000, 10000, 100000])
+    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
+
+
+def robot_path(name: str) -> Path:
+    """URDF of a named robot (shipped meshes when present, else pybullet_data)."""
+    if name in ("panda", "curved"):
+        try:
+            from touchloc.meshes import urdf_path
+
+            return urdf_path(name)
+        except (FileNotFoundError, ValueError, ImportError):
+            if name == "curved":
+                raise
+    if name in ("panda", "kuka"):
+        import pybullet_data
+
+        sub = "franka_panda/panda.urdf" if name == "panda" else "kuka_iiwa/model.urdf"
+        return Path(pybullet_data.getDataPath()) / sub
+    return Path(name)
+
+
+def limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.where(np.isfinite(model.chain.lower), model.chain.lower, -np.pi)
+    hi = np.where(np.isfinite(model.chain.upper), model.chain.upper, np.pi)
+    return lo, hi
+
+
+def sample_contacts(loc: Localizer, n: int, rng: np.random.Generator, mu: float = 0.5):
+    """Random contacts: list of dicts (q, body index, global face, p_B, f_B, wrench)."""
+    ix = loc.index
+    lo, hi = limits(loc.model)
+    out = []
+    for _ in range(n):
+        bi = int(rng.integers(len(ix.bodies)))
+        faces = np.flatnonzero(ix.face_body == bi)
+        w = ix.area[faces] / ix.area[faces].sum()
+        g = int(faces[min(np.searchsorted(np.cumsum(w), rng.random()), len(faces) - 1)])
+        u, v = rng.random(2)
+        if u + v > 1:
+            u, v = 1 - u, 1 - v
+        T = ix.tri[g]
+        p_B = T[0] + u * (T[1] - T[0]) + v * (T[2] - T[0])
+        nrm = ix.nrm[g]
+        a = np.where(abs(nrm[0]) < 0.9, [1.0, 0, 0], [0, 1.0, 0])
+        t1 = np.cross(nrm, a)
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(nrm, t1)
+        ang, rad = rng.uniform(0, 2 * np.pi), mu * np.sqrt(rng.random())
+        f_B = -nrm + rad * (np.cos(ang) * t1 + np.sin(ang) * t2)
+        f_B *= rng.uniform(10, 30) / np.linalg.norm(f_B)
+        q = rng.uniform(lo, hi)
+        out.append(dict(q=q, bi=bi, g=g, p_B=p_B, f_B=f_B))
+    return out
+
+
+def truth_tau(model: RobotModel, c: dict, body_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free τ (n,) of contact ``c`` and its world point (3,)."""
+    X_WB, A = model.body_poses(c["q"])
+    w = np.concatenate([c["f_B"], np.cross(c["p_B"], c["f_B"])])
+    p_W = X_WB[body_index, :3, :3] @ c["p_B"] + X_WB[body_index, :3, 3]
+    return A[body_index] @ w, p_W
+
+
+def _pct(x) -> float:
+    return float(100.0 * np.mean(x)) if len(x) else float("nan")
+
+
+def subdivide_model(model: RobotModel, target: int) -> RobotModel:
+    """The model with each body's triangles midpoint-subdivided to about ``target`` faces."""
+    bodies = []
+    for b in model.bodies:
+        T, N, A, L = b.triangles, b.normals, b.areas, b.face_link
+        while len(T) * 4 <= target * 2:
+            a, b_, c = T[:, 0], T[:, 1], T[:, 2]
+            m01, m12, m20 = (a + b_) / 2, (b_ + c) / 2, (c + a) / 2
+            T = np.concatenate([np.stack([a, m01, m20], 1), np.stack([m01, b_, m12], 1),
+                                np.stack([m20, m12, c], 1), np.stack([m01, m12, m20], 1)])
+            N, A, L = np.tile(N, (4, 1)), np.tile(A / 4, 4), np.tile(L, 4)
+        bodies.append(replace(b, triangles=np.ascontiguousarray(T), normals=N, areas=A,
+                              face_link=L))
+    return replace(model, bodies=bodies)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    path = robot_path(args.robot)
+    print(f"touchloc bench mesh: robot {args.robot} ({path}), surface {args.surface}, "
+          f"seed {args.seed}, trials {args.trials}, noise {args.noise}")
+    model = RobotModel.from_urdf(path, surface=args.surface)
+    t0 = time.perf_counter()
+    locs = {}
+    for s in args.strategies:
+        locs[s] = Localizer(model, friction=0.5, noise_std=args.noise[0], strategy=s)
+    print(f"  {model.n_faces} faces, {model.n_joints} joints; preparation (trees/hygiene, "
+          f"cached on disk) {time.perf_counter() - t0:.1f} s; dropped buried faces: "
+          f"{next(iter(locs.values())).index.dropped_buried}")
+    ref = next(iter(locs.values()))
+    rows = []
+    for sigma in args.noise:
+        rng = np.random.default_rng([args.seed, int(round(sigma * 1e6))])
+        for s in args.strategies:
+            locs[s] = Localizer(model, friction=0.5, noise_std=sigma, strategy=s)
+            if s == "particle":
+                locs[s].particle_filter.rng = np.random.default_rng(args.seed)
+        contacts = sample_contacts(ref, args.trials, rng)
+        for loc in locs.values():  # compile and warm up outside the timed loop
+            c = contacts[0]
+            loc.localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
+                         force=True)
+        for i, c in enumerate(tqdm(contacts, desc=f"sigma={sigma}", leave=False)):
+            k = int(ref.index.bodies[c["bi"]])
+            tau0, p_W = truth_tau(model, c, k)
+            tau = tau0 + rng.normal(scale=sigma, size=model.n_joints)
+            link = str(ref._link_names[c["g"]])
+            body = model.bodies[k].name
+            face = int(ref.index.face_id[c["g"]])
+            for s, loc in locs.items():
+                if s == "brute-force" and args.brute_trials is not None \
+                        and i >= args.brute_trials:
+                    continue
+                t = time.perf_counter()
+                est = loc.localize(c["q"], tau, force=True)
+                dt = 1e3 * (time.perf_counter() - t)
+                rows.append(dict(
+                    sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
+                    err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
+                    cov=est.region.contains_face(body, face), size=est.region.count,
+                    unres=est.region.n_unresolved, ms=dt, solves=est.stats["nnls_solves"],
+                    r2=est.best.residual))
+    res = report(args, rows, model, ref)
+    if args.scaling > 0:
+        res["scaling"] = scaling(args, model if args.surface == "collision" else
+                                 RobotModel.from_urdf(path, surface="collision"))
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=1))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def report(args, rows, model, ref) -> dict:
+    res: dict = {"robot": args.robot, "seed": args.seed, "trials": args.trials,
+                 "noise": args.noise, "strategies": {}, "links": {}, "by_noise": {}}
+    links = [str(x) for x in dict.fromkeys(ref._link_names)]
+    main_sigma = 0.05 if 0.05 in args.noise else args.noise[0]
+    for sigma in args.noise:
+        print(f"\n== sigma = {sigma} N·m ==")
+        print(f"{'strategy':13s} {'link':18s} {'n':>4s} {'link%':>6s} {'err50':>7s} "
+              f"{'err90':>7s} {'cov%':>6s} {'region':>7s} {'unres':>7s}")
+        by = res["by_noise"].setdefault(str(sigma), {})
+        for s in args.strategies:
+            for lk in links:
+                R = [r for r in rows if r["sigma"] == sigma and r["strategy"] == s
+                     and r["link"] == lk]
+                if not R:
+                    continue
+                e = np.array([r["err"] for r in R])
+                d = dict(n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
+                         err_mm_median=float(np.median(e)),
+                         err_mm_p90=float(np.percentile(e, 90)),
+                         coverage_pct=_pct([r["cov"] for r in R]),
+                         region_median=float(np.median([r["size"] for r in R])),
+                         unresolved_median=float(np.median([r["unres"] for r in R])))
+                by.setdefault(s, {})[lk] = d
+                if s == args.strategies[0] and sigma == main_sigma:
+                    res["links"][lk] = d
+                print(f"{s:13s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
+                      f"{d['err_mm_median']:7.1f} {d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
+                      f"{d['region_median']:7.0f} {d['unresolved_median']:7.0f}")
+    print(f"\n== strategies (all noise levels) ==\n{'strategy':13s} {'n':>5s} {'lat50 ms':>9s} "
+          f"{'lat99 ms':>9s} {'solves50':>9s}")
+    for s in args.strategies:
+        R = [r for r in rows if r["strategy"] == s]
+        ms = np.array([r["ms"] for r in R])
+        d = dict(latency_ms_median=float(np.median(ms)),
+                 latency_ms_p99=float(np.percentile(ms, 99)),
+                 solves_median=float(np.median([r["solves"] for r in R])), n=len(R))
+        res["strategies"][s] = d
+        print(f"{s:13s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
+              f"{d['solves_median']:9.0f}")
+    if "hierarchical" in args.strategies and "brute-force" in args.strategies:
+        H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == "hierarchical"}
+        B = [r for r in rows if r["strategy"] == "brute-force"]
+        agree = [abs(H[(b["sigma"], b["trial"])]["r2"] - b["r2"]) <= 1e-9 * max(1.0, b["r2"])
+                 for b in B]
+        res["agreement_pct"] = _pct(agree)
+        ratio = res["strategies"]["brute-force"]["latency_ms_median"] / \
+            res["strategies"]["hierarchical"]["latency_ms_median"]
+        sratio = res["strategies"]["brute-force"]["solves_median"] / \
+            res["strategies"]["hierarchical"]["solves_median"]
+        res["speedup_median"] = ratio
+        res["solve_ratio_median"] = sratio
+        print(f"hierarchical = brute-force optimum (1e-9 rel) in {res['agreement_pct']:.2f} % of "
+              f"{len(B)} trials; median time ratio brute/hier {ratio:.1f}x, "
+              f"NNLS-solve ratio {sratio:.0f}x (same run)")
+    plot(args, rows, links, main_sigma)
+    return res
+
+
+def plot(args, rows, links, sigma) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = args.strategies[0]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for lk in links:
+        e = np.sort([r["err"] for r in rows if r["strategy"] == s and r["sigma"] == sigma
+                     and r["link"] == lk])
+        if len(e):
+            ax.plot(e, np.arange(1, len(e) + 1) / len(e), label=lk)
+    ax.set_xscale("log")
+    ax.set_xlabel("position error (mm)")
+    ax.set_ylabel("fraction of trials")
+    ax.set_title(f"{args.robot}: {s}, sigma = {sigma} N·m")
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(args.plot, dpi=120)
+    plt.close(fig)
+    print(f"wrote {args.plot}")
+
+
+def scaling(args, base: RobotModel) -> list[dict]:
+    out = []
+    print(f"\n== scaling (collision meshes subdivided; hygiene off; {args.scaling} queries, "
+          f"sigma 0.05) ==\n{'faces/link':>10s} {'strategy':13s} {'lat50 ms':>9s} {'solves50':>9s}")
+    for target in args.scaling_sizes:
+        m = subdivide_model(base, target)
+        per_link = int(np.median([b.n_faces for b in m.bodies]))
+        rng = np.random.default_rng([args.seed, target])
+        locs = {s: Localizer(m, noise_std=0.05, strategy=s, hygiene=False)
+                for s in args.strategies if s != "particle" or target <= 100000}
+        ref = next(iter(locs.values()))
+        cs = sample_contacts(ref, args.scaling, rng)
+        for loc in locs.values():
+            c = cs[0]
+            loc.localize(c["q"], truth_tau(m, c, int(ref.index.bodies[c["bi"]]))[0], force=True)
+        for s, loc in locs.items():
+            ms, sol = [], []
+            for c in cs:
+                k = int(ref.index.bodies[c["bi"]])
+                tau = truth_tau(m, c, k)[0] + rng.normal(scale=0.05, size=m.n_joints)
+                t = time.perf_counter()
+                est = loc.localize(c["q"], tau, force=True)
+                ms.append(1e3 * (time.perf_counter() - t))
+                sol.append(est.stats["nnls_solves"])
+            d = dict(faces=per_link, strategy=s, latency_ms_median=float(np.median(ms)),
+                     solves_median=float(np.median(sol)))
+            out.append(d)
+            print(f"{per_link:10d} {s:13s} {d['latency_ms_median']:9.2f} {d['solves_median']:9.0f}")
+    return out

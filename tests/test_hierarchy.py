@@ -1,0 +1,96 @@
+"""Surface hierarchy: every node's NNLS bound is ≤ the residual of every face below it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from touchloc.localize import search
+from touchloc.localize.contact import ContactModel
+from touchloc.localize.hierarchy import build_tree, cached_tree, surface_hash
+from touchloc.localize.hygiene import buried_faces
+
+
+def _sphereish(seed=0):
+    m = trimesh.creation.icosphere(subdivisions=3, radius=0.06)
+    rng = np.random.default_rng(seed)
+    v = m.vertices * (1 + 0.3 * rng.random((len(m.vertices), 1))) + [0.1, 0.0, 0.2]
+    T = v[m.faces]
+    n = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    return T, n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+@pytest.mark.parametrize("kind", ["friction", "frictionless", "soft"])
+def test_bound_below_every_leaf(kind):
+    T, N = _sphereish()
+    cm = ContactModel(kind=kind, mu=0.5)
+    tree = build_tree(T, N, cm, leaf_size=4)
+    assert sorted(tree.perm) == list(range(len(T)))
+    rng = np.random.default_rng(1)
+    kappa = cm.torsion if kind == "soft" else 0.0
+    from touchloc.localize.contact import cone_directions
+
+    dirs = cone_directions(N, cm)
+    fb = np.zeros(len(T), dtype=np.int64)
+    for _ in range(6):
+        r = int(rng.integers(1, 7))
+        Mr = np.zeros((1, 6, 6))
+        Mr[0, :r] = rng.normal(size=(r, 6))
+        t = np.zeros((1, 6))
+        t[0, :r] = rng.normal(size=r) * 2
+        perp2, rank = np.array([0.3]), np.array([r])
+        r2 = np.zeros(len(T))
+        search.brute_force(Mr, t, perp2, rank, fb, T, dirs, N, kappa, r2)
+        for nd in rng.choice(tree.n_nodes, size=40, replace=False):
+            b = search.node_bound(Mr, t, perp2, rank, 0, tree.corners[nd], tree.dirs[nd],
+                                  tree.ndir[nd], kappa > 0)
+            leaves = r2[tree.faces(nd)]
+            assert b <= leaves.min() * (1 + 1e-9) + 1e-12
+
+
+def test_cache_roundtrip(tmp_path, monkeypatch):
+    monkeypatch.setenv("TOUCHLOC_CACHE", str(tmp_path))
+    T, N = _sphereish(2)
+    cm = ContactModel()
+    a = cached_tree(T, N, cm)
+    assert len(list(tmp_path.glob("tree-*.npz"))) == 1
+    b = cached_tree(T, N, cm)
+    np.testing.assert_array_equal(a.perm, b.perm)
+    np.testing.assert_array_equal(a.corners, b.corners)
+    assert surface_hash(T) != surface_hash(T * 1.001)
+
+
+def test_normals_split_narrow_cones():
+    # a box: every leaf is flat, so each leaf cone is no wider than one friction cone
+    m = trimesh.creation.box(extents=[0.1, 0.2, 0.3]).subdivide().subdivide()
+    T = m.vertices[m.faces]
+    N = m.face_normals
+    tree = build_tree(T, N, ContactModel(), leaf_size=4)
+    leaves = np.flatnonzero(tree.child[:, 0] < 0)
+    assert (tree.ndir[leaves] == 8).all()
+
+
+def test_bad_input_rejected():
+    T, N = _sphereish()
+    T = T.copy()
+    T[3, 1, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        build_tree(T, N, ContactModel())
+    with pytest.raises(ValueError, match="zero faces"):
+        build_tree(np.zeros((0, 3, 3)), np.zeros((0, 3)), ContactModel())
+
+
+def test_buried_faces_found():
+    outer = trimesh.creation.box(extents=[0.2, 0.2, 0.2])
+    inner = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    far = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    far.apply_translation([1.0, 0, 0])
+    parts = [outer, inner, far]
+    T = np.concatenate([p.vertices[p.faces] for p in parts])
+    N = np.concatenate([p.face_normals for p in parts])
+    mask = buried_faces(T, N)
+    n0, n1 = len(outer.faces), len(inner.faces)
+    assert not mask[:n0].any()
+    assert mask[n0:n0 + n1].all()
+    assert not mask[n0 + n1:].any()

@@ -1,0 +1,103 @@
+"""Localizer strategies against brute force (the reference) and the true contact."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from touchloc.localize import Localizer, RobotModel, kinematics, search
+from touchloc.localize.bench_mesh import sample_contacts, truth_tau
+from touchloc.meshes import urdf_path
+
+
+@pytest.fixture(scope="module")
+def model():
+    return RobotModel.from_urdf(urdf_path("curved"), surface="collision")
+
+
+@pytest.fixture(scope="module")
+def locs(model):
+    return {s: Localizer(model, strategy=s) for s in ("hierarchical", "brute-force")}
+
+
+def test_fast_kinematics_match(model):
+    rng = np.random.default_rng(0)
+    loc = Localizer(model, strategy="brute-force")
+    for _ in range(5):
+        q = rng.uniform(-2, 2, model.n_joints)
+        X, A = model.body_poses(q)
+        loc.prepare(q, np.zeros(model.n_joints))
+        k = loc.index.bodies
+        np.testing.assert_allclose(loc._X, X[k], atol=1e-12)
+        np.testing.assert_allclose(loc._A, A[k], atol=1e-12)
+        Xl = kinematics.forward_kinematics(model.chain, q)
+        np.testing.assert_allclose(loc._X[0], Xl[model.bodies[k[0]].root], atol=1e-12)
+
+
+def test_hierarchical_equals_brute_force(model, locs):
+    H, B = locs["hierarchical"], locs["brute-force"]
+    rng = np.random.default_rng(3)
+    cs = sample_contacts(B, 25, rng)
+    for c in cs:
+        k = int(B.index.bodies[c["bi"]])
+        tau = truth_tau(model, c, k)[0] + rng.normal(scale=0.05, size=model.n_joints)
+        eh = H.localize(c["q"], tau, force=True)
+        eb = B.localize(c["q"], tau, force=True)
+        assert abs(eh.best.residual - eb.best.residual) <= 1e-9 * max(1.0, eb.best.residual)
+        assert eh.stats["nnls_solves"] < eb.stats["nnls_solves"]
+        # ranked hypotheses: the same residuals in the same order
+        rh = [h.residual for h in eh.hypotheses]
+        rb = [h.residual for h in eb.hypotheses]
+        np.testing.assert_allclose(rh, rb, rtol=1e-9, atol=1e-12)
+        # region: same count unless capped
+        if not eb.region.truncated:
+            assert eh.region.count == eb.region.count
+
+
+def test_region_covers_truth_and_locates(model, locs):
+    H = locs["hierarchical"]
+    rng = np.random.default_rng(5)
+    cs = sample_contacts(H, 30, rng)
+    cover, errs = 0, []
+    for c in cs:
+        k = int(H.index.bodies[c["bi"]])
+        tau0, p_W = truth_tau(model, c, k)
+        est = H.localize(c["q"], tau0 + rng.normal(scale=0.01, size=model.n_joints), force=True)
+        body = model.bodies[k].name
+        cover += est.region.contains_face(body, int(H.index.face_id[c["g"]]))
+        if H._rank[c["bi"]] >= 6:
+            errs.append(np.linalg.norm(est.best.point_world - p_W))
+    assert cover >= 27
+    assert np.median(errs) < 0.02
+
+
+def test_noise_free_exact(model, locs):
+    H = locs["hierarchical"]
+    rng = np.random.default_rng(9)
+    for c in sample_contacts(H, 10, rng):
+        k = int(H.index.bodies[c["bi"]])
+        est = H.localize(c["q"], truth_tau(model, c, k)[0], force=True)
+        assert est.best.residual < 1e-6
+
+
+def test_bad_input(model, locs):
+    H = locs["hierarchical"]
+    n = model.n_joints
+    with pytest.raises(ValueError, match="length"):
+        H.localize(np.zeros(n), np.zeros(n + 1))
+    with pytest.raises(ValueError, match="non-finite"):
+        H.localize(np.zeros(n), np.full(n, np.nan))
+    with pytest.raises(ValueError, match="strategy"):
+        Localizer(model, strategy="nope")
+    est = H.localize(np.zeros(n), np.zeros(n))
+    assert not est.detected and est.best is None
+
+
+def test_budget_status_falls_back(model):
+    loc = Localizer(model, heap_budget=8)
+    rng = np.random.default_rng(2)
+    c = sample_contacts(loc, 1, rng)[0]
+    tau = truth_tau(model, c, int(loc.index.bodies[c["bi"]]))[0]
+    est = loc.localize(c["q"], tau, force=True)
+    assert est.stats.get("fallback") == 1.0
+    assert search.BUDGET == 2
