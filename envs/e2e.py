@@ -32,6 +32,7 @@ class PressResult:
     error_m: float
     force_N: float
     in_region: bool
+    links_touched: int = 1
 
 
 def press_trial(
@@ -86,16 +87,23 @@ def press_trial(
     force = float(np.linalg.norm(sum(c.f_W for c in pts)))
     est = localizer.localize(q, tau_hat)
     if est.best is None:
-        return PressResult(link, true_link, None, False, p_true, None, np.inf, force, False)
+        return PressResult(link, true_link, None, False, p_true, None, np.inf, force, False,
+                           len(by_link))
     err = float(np.linalg.norm(est.best.point_world - p_true))
     inside = est.region.contains(true_link, p_true, tol=0.02)
     return PressResult(link, true_link, est.best.link, bool(est.detected), p_true,
-                       est.best.point_world, err, force, inside)
+                       est.best.point_world, err, force, inside, len(by_link))
 
 
 def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict[str, float]]:
-    """Per touched link: trials, correct-link %, within-``tol_m`` %, median error (mm)."""
+    """Per touched link: trials, correct-link %, within-``tol_m`` %, median error (mm).
+
+    Trials that touched several links at once break the single-contact hypothesis the
+    localizer tests; they are counted under ``"multi-link"`` and left out of the rest.
+    """
     out: dict[str, dict[str, float]] = {}
+    multi = [r for r in results if r.links_touched > 1]
+    results = [r for r in results if r.links_touched == 1]
     for link in sorted({r.true_link for r in results}):
         rs = [r for r in results if r.true_link == link]
         ok = [r for r in rs if r.est_link == r.true_link]
@@ -106,7 +114,10 @@ def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict
             "within_tol_pct": 100.0 * float(np.mean(errs <= tol_m)),
             "err_mm_median": 1e3 * float(np.median(errs)),
             "detected_pct": 100.0 * float(np.mean([r.detected for r in rs])),
+            "in_region_pct": 100.0 * float(np.mean([r.in_region for r in rs])),
         }
+    if multi:
+        out["multi-link"] = {"trials": float(len(multi))}
     return out
 
 
@@ -143,10 +154,14 @@ def run(args) -> int:
             results.append(press_trial(args.robot, link, loc, rng, preset=args.preset))
     table = summarize(results)
     print(f"\n {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'within 2 cm %':>13s}"
-          f" {'median err mm':>13s} {'detected %':>10s}")
+          f" {'median err mm':>13s} {'detected %':>10s} {'in region %':>11s}")
     for link, r in table.items():
+        if link == "multi-link":
+            print(f" {link:14s} {r['trials']:6.0f}   (several links touched: not a single contact)")
+            continue
         print(f" {link:14s} {r['trials']:6.0f} {r['correct_link_pct']:12.1f} "
-              f"{r['within_tol_pct']:13.1f} {r['err_mm_median']:13.1f} {r['detected_pct']:10.1f}")
+              f"{r['within_tol_pct']:13.1f} {r['err_mm_median']:13.1f} {r['detected_pct']:10.1f}"
+              f" {r['in_region_pct']:11.1f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"robot": args.robot, "seed": args.seed, "links": table}, f, indent=2)

@@ -27,6 +27,7 @@ def test_collisions_on_distal_links_are_localized(curved_localizer):
     assert sum(r.error_m < 0.02 for r in results) >= len(results) - 1, table
     # the region covers the truth: the calibrated uncertainty is not decorative
     assert sum(r.in_region for r in results) >= len(results) - 1, table
-    distal = [r for r in results if r.true_link in ("link5", "link6", "link7")]
+    distal = [r for r in results
+              if r.true_link in ("link5", "link6", "link7") and r.links_touched == 1]
     assert len(distal) >= 5, table
     assert sum(r.est_link == r.true_link for r in distal) >= len(distal) - 1, table
