@@ -38,3 +38,10 @@ def test_wheel_installs_and_finds_meshes(tmp_path):
     out = subprocess.run([str(py), "-c", probe], check=True, cwd=tmp_path, capture_output=True,
                          text=True)
     assert out.stdout.startswith("ok")
+
+
+def test_core_imports_without_torch():
+    code = ("import sys, touchloc.localize, touchloc.envs, touchloc.meshes; "
+            "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"], "the core must not import torch"
