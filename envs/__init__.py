@@ -1,31 +1,24 @@
-"""touchloc.envs: PyBullet simulation of arms that feel contacts.
+"""touchloc."""
 
-Modules: ``sim`` (Simulator), ``arm`` (Arm), ``contacts`` (ground truth), ``observer``
-(momentum observer, exact estimator, sensor model), ``obstacles`` (fcl-checked spawning),
-``scenarios`` / ``motion`` (scripted presses and free random motion), ``bench_sim``.
-"""
+from gymnasium.envs.registration import register, registry
 
-from touchloc.envs.arm import Arm
-from touchloc.envs.contacts import Contact, contact_torque, contacts, dynamics_residual
-from touchloc.envs.observer import (
-    PRESETS,
-    ExactEstimator,
-    MomentumObserver,
-    SensorSpec,
-    TorqueSensor,
-)
-from touchloc.envs.sim import Simulator
+from touchloc.envs.task import CONFIGS
 
-__all__ = [
-    "PRESETS",
-    "Arm",
-    "Contact",
-    "ExactEstimator",
-    "MomentumObserver",
-    "SensorSpec",
-    "Simulator",
-    "TorqueSensor",
-    "contact_torque",
-    "contacts",
-    "dynamics_residual",
-]
+# id -> robot; every id is its own PyBullet client per instance
+_IDS = {
+    "touchloc/PlanarArmRecovery-v0": "planar",  # the paper's 3-DoF arm
+    "touchloc/CurvedArmRecovery-v0": "curved",  # our 7-DoF curved-link arm
+    "touchloc/PandaRecovery-v0": "panda",
+}
+ENV_IDS: tuple[str, ...] = tuple(_IDS)
+
+for _id, _robot in _IDS.items():
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="touchloc.envs.recovery:RecoveryEnv",
+            kwargs={"robot": _robot},
+            max_episode_steps=CONFIGS[_robot].max_episode_steps,
+        )
+
+__all__ = ["ENV_IDS"]

@@ -1,0 +1,400 @@
+"""The recovery task: per robot, a start, a goal and an obstacle the nominal motion must hit.
+
+Scenario distribution (the same for every policy and baseline; a scenario is a pure function
+of the episode's seed):
+
+1. Start ``q_s`` uniform in ``q_center ± q_spread`` (clipped into the joint limits); goal
+   ``q_g = q_s + δ`` with δ a random direction over ``move_joints`` scaled to a joint-space
+   length uniform in ``move``. The nominal motion is the straight joint-space line from
+   ``q_s`` to ``q_g`` on a smoothstep time law whose peak joint speed is ``nominal_speed``.
+2. A target link uniform over ``target_links`` (the links the localizer can resolve), a path
+   fraction ``s_hit`` uniform in [0.3, 0.7], and an obstacle: box, sphere or cylinder with
+   equal probability, every dimension (edge, diameter, length) uniform in 4–20 cm, random
+   orientation (about z only on the planar arm, centred in its plane). The obstacle is put on
+   the leading side of the target link at ``q(s_hit)``, overlapping it by 20–50 % of its
+   smallest dimension, so the link sweeps into it.
+3. Verified with python-fcl before the episode: the nominal path, sampled every 1 % of its
+   length, must first collide with a target link, at a path fraction in [0.1, 0.9]; the start
+   and the goal must clear the obstacle by ``start_goal_clearance``; the fixed base must
+   never touch it. Otherwise resample (up to ``max_attempts``, then ``RuntimeError``).
+
+Because the obstacle is static and on the straight nominal path, re-running the nominal
+motion after backing off hits it again: a recovery has to go around it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import fcl
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, link_surfaces
+from touchloc.envs.scenarios import smoothstep
+from touchloc.localize.kinematics import forward_kinematics
+from touchloc.localize.urdf import Chain
+
+SHAPES = ("box", "sphere", "cylinder")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Per-robot task parameters (rad, rad/s, m, N, s)."""
+
+    robot: str
+    target_links: tuple[str, ...]
+    q_center: tuple[float, ...]
+    q_spread: tuple[float, ...]
+    move: tuple[float, float]  # joint-space length of q_g - q_s, rad
+    move_joints: tuple[int, ...]  # joints the displacement δ uses
+    nominal_speed: float  # peak joint speed of the nominal motion, rad/s
+    max_speed: float  # |action| = 1 commands this joint speed, rad/s (capped by the URDF)
+    force_limit: float  # N, contact force that counts as damage
+    max_episode_steps: int
+    planar: bool = False
+    camera: dict = field(default_factory=dict)
+
+
+PLANAR = RobotConfig(
+    robot="planar",
+    # the paper's link 1 is under-constrained (one joint): contacts there are not localizable
+    target_links=("link2", "link3"),
+    q_center=(0.0, 0.6, 0.6),
+    q_spread=(0.6, 0.6, 0.6),
+    move=(1.2, 1.8),
+    move_joints=(0, 1, 2),
+    nominal_speed=0.6,
+    max_speed=0.8,
+    force_limit=300.0,
+    max_episode_steps=300,
+    planar=True,
+    camera=dict(target=(0.8, 0.8, 0.0), distance=4.5, yaw=0.0, pitch=-89.0),
+)
+
+CURVED = RobotConfig(
+    robot="curved",
+    target_links=("link4", "link5", "link6", "link7"),
+    q_center=(0.0, 0.6, 0.0, -1.0, 0.0, 0.8, 0.0),
+    q_spread=(1.0, 0.4, 0.6, 0.5, 0.6, 0.5, 0.5),
+    move=(1.0, 1.6),
+    move_joints=(0, 1, 3, 5),
+    nominal_speed=0.6,
+    max_speed=0.8,
+    force_limit=150.0,
+    max_episode_steps=300,
+    camera=dict(target=(0.0, 0.0, 0.6), distance=2.2, yaw=45.0, pitch=-25.0),
+)
+
+PANDA = RobotConfig(
+    robot="panda",
+    target_links=("panda_link4", "panda_link5", "panda_link6", "panda_link7"),
+    q_center=(0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8),
+    q_spread=(1.0, 0.4, 0.6, 0.4, 0.6, 0.4, 0.5),
+    move=(1.0, 1.6),
+    move_joints=(0, 1, 3, 5),
+    nominal_speed=0.6,
+    max_speed=0.8,
+    force_limit=150.0,
+    max_episode_steps=300,
+    camera=dict(target=(0.3, 0.0, 0.4), distance=1.8, yaw=50.0, pitch=-25.0),
+)
+
+CONFIGS: dict[str, RobotConfig] = {"planar": PLANAR, "curved": CURVED, "panda": PANDA}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's task: start and goal (n,) rad, the obstacle (pose ``p_WO`` (3,) m,
+    ``R_WO`` (3, 3)), the link aimed at, and what the fcl sweep predicted."""
+
+    q_start: np.ndarray
+    q_goal: np.ndarray
+    duration: float  # s, nominal motion
+    shape: Shape
+    shape_name: str
+    p_WO: np.ndarray
+    R_WO: np.ndarray
+    target_link: str
+    first_link: str  # first link the sweep found colliding
+    s_contact: float  # path fraction of the first sampled collision
+    attempts: int
+
+    def q_nominal(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal (q, q̇) at time ``t`` s: smoothstep along the straight joint-space line."""
+        T = self.duration
+        s = min(max(t / T, 0.0), 1.0)
+        d = self.q_goal - self.q_start
+        ds = 6.0 * s * (1.0 - s) / T  # d smoothstep / dt
+        return self.q_start + smoothstep(s) * d, ds * d
+
+
+def fcl_geometry(shape: Shape) -> fcl.CollisionGeometry:
+    if isinstance(shape, Box):
+        return fcl.Box(*(2.0 * np.asarray(shape.half_extents, float)))
+    if isinstance(shape, Sphere):
+        return fcl.Sphere(shape.radius)
+    if isinstance(shape, Cylinder):
+        return fcl.Cylinder(shape.radius, shape.length)
+    raise TypeError(f"unsupported obstacle shape {shape!r}")
+
+
+def support(shape: Shape, R_WO: np.ndarray, d_W: np.ndarray) -> float:
+    """Support distance (m) of ``shape`` from its centre along unit ``d_W`` (3,)."""
+    u = R_WO.T @ d_W
+    if isinstance(shape, Sphere):
+        return shape.radius
+    if isinstance(shape, Box):
+        return float(np.abs(u) @ np.asarray(shape.half_extents, float))
+    if isinstance(shape, Cylinder):
+        return float(shape.radius * np.hypot(u[0], u[1]) + 0.5 * shape.length * abs(u[2]))
+    raise TypeError(f"unsupported obstacle shape {shape!r}")
+
+
+def smallest_dimension(shape: Shape) -> float:
+    if isinstance(shape, Sphere):
+        return 2.0 * shape.radius
+    if isinstance(shape, Box):
+        return 2.0 * min(shape.half_extents)
+    if isinstance(shape, Cylinder):
+        return min(2.0 * shape.radius, shape.length)
+    raise TypeError(f"unsupported obstacle shape {shape!r}")
+
+
+class ArmGeometry:
+    """The arm's collision surfaces as python-fcl convex objects (the convex hull of each
+    collision piece: what PyBullet collides a moving body with), posed by link frames.
+
+    ``fcl.Convex`` (GJK) instead of a BVH of the hull's triangles: same distances, ~100× faster.
+    """
+
+    def __init__(self, urdf, link_names: list[str]) -> None:
+        surfaces = link_surfaces(urdf, link_names, hull=True)
+        self.links = [n for n in link_names if n in surfaces and len(surfaces[n].faces)]
+        self.meshes = {n: surfaces[n] for n in self.links}
+        self.objects: dict[str, list[fcl.CollisionObject]] = {}
+        self.spheres: dict[str, tuple[np.ndarray, float]] = {}  # bounding sphere, link frame
+        for n in self.links:
+            m = surfaces[n]
+            c = 0.5 * (m.vertices.min(axis=0) + m.vertices.max(axis=0))
+            self.spheres[n] = (c, float(np.linalg.norm(m.vertices - c, axis=1).max()))
+            objs = []
+            for piece in m.split(only_watertight=False) or [m]:
+                h = piece.convex_hull
+                faces = np.hstack([np.full((len(h.faces), 1), 3), h.faces]).ravel()
+                geom = fcl.Convex(np.asarray(h.vertices, float), len(h.faces),
+                                  faces.astype(np.int32))
+                objs.append(fcl.CollisionObject(geom))
+            self.objects[n] = objs
+        self._poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+    def pose(self, X_WL: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Move each link's objects to (p_WL, R_WL)."""
+        for n, objs in self.objects.items():
+            p_WL, R_WL = X_WL[n]
+            self._poses[n] = (np.asarray(p_WL, float), np.asarray(R_WL, float))
+            tf = fcl.Transform(R_WL, p_WL)
+            for obj in objs:
+                obj.setTransform(tf)
+
+    def colliding(self, obstacle: fcl.CollisionObject) -> list[str]:
+        """Links overlapping ``obstacle`` in the current poses."""
+        out = []
+        for n, objs in self.objects.items():
+            if any(fcl.collide(o, obstacle, fcl.CollisionRequest(), fcl.CollisionResult())
+                   for o in objs):
+                out.append(n)
+        return out
+
+    def distance(
+        self,
+        obstacle: fcl.CollisionObject,
+        links: list[str] | None = None,
+        p_WO: np.ndarray | None = None,
+        r_obstacle: float = 0.0,
+        exact_within: float = 0.15,
+    ) -> float:
+        """Smallest distance (m, 0 when overlapping) from ``links`` (default all) to it.
+
+        With the obstacle's centre ``p_WO`` and bounding radius ``r_obstacle``, links whose
+        bounding spheres are farther than ``exact_within`` m are bounded, not measured; if
+        every link is that far, the smallest bound is returned (a lower bound, > 0.15 m).
+        """
+        best = np.inf
+        bound = np.inf
+        for n in links or self.links:
+            if p_WO is not None:
+                c_L, r_L = self.spheres[n]
+                p_WL, R_WL = self._poses[n]
+                lb = float(np.linalg.norm(R_WL @ c_L + p_WL - p_WO)) - r_L - r_obstacle
+                if lb > exact_within:
+                    bound = min(bound, lb)
+                    continue
+            for o in self.objects[n]:
+                d = fcl.distance(o, obstacle, fcl.DistanceRequest(), fcl.DistanceResult())
+                best = min(best, max(float(d), 0.0))
+        return best if best < np.inf else float(bound)
+
+
+def support_radius(shape: Shape) -> float:
+    """Radius (m) of the smallest centred sphere containing ``shape``."""
+    if isinstance(shape, Sphere):
+        return shape.radius
+    if isinstance(shape, Box):
+        return float(np.linalg.norm(shape.half_extents))
+    if isinstance(shape, Cylinder):
+        return float(np.hypot(shape.radius, 0.5 * shape.length))
+    raise TypeError(f"unsupported obstacle shape {shape!r}")
+
+
+class RecoveryTask:
+    """Samples :class:`Scenario` s for one robot (see the module docstring for the law)."""
+
+    def __init__(
+        self,
+        config: RobotConfig,
+        chain: Chain,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        has_limits: np.ndarray,
+        geometry: ArmGeometry,
+        base_link: str,
+        obstacle_size: tuple[float, float] = (0.04, 0.20),
+        start_goal_clearance: float = 0.04,
+        max_attempts: int = 300,
+        samples: int = 100,
+    ) -> None:
+        lo, hi = (float(x) for x in obstacle_size)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
+            raise ValueError(f"obstacle_size must be (min, max) m with 0 < min <= max, got "
+                             f"{obstacle_size}")
+        for link in config.target_links:
+            if link not in geometry.links:
+                raise ValueError(f"target link {link!r} has no collision surface")
+        self.config = config
+        self.chain = chain
+        self.geometry = geometry
+        self.base_link = base_link
+        self.size = (lo, hi)
+        self.clearance = float(start_goal_clearance)
+        self.max_attempts = int(max_attempts)
+        self.samples = int(samples)
+        n = chain.n_joints
+        margin = 0.1
+        self.lo = np.where(has_limits, lower + margin, -2.0 * np.pi)
+        self.hi = np.where(has_limits, upper - margin, 2.0 * np.pi)
+        self.q_center = np.asarray(config.q_center, float)
+        self.q_spread = np.asarray(config.q_spread, float)
+        if self.q_center.shape != (n,) or self.q_spread.shape != (n,):
+            raise ValueError(f"config {config.robot}: q_center/q_spread must have {n} entries")
+        self._link_idx = {name: chain.link_index(name) for name in geometry.links}
+
+    # -- pieces ----------------------------------------------------------------------------
+    def _frames(self, Q: np.ndarray) -> np.ndarray:
+        return forward_kinematics(self.chain, Q)  # (S, L, 4, 4)
+
+    def _pose_at(self, X: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        return {n: (X[i, :3, 3], X[i, :3, :3]) for n, i in self._link_idx.items()}
+
+    def _shape(self, rng: np.random.Generator) -> tuple[str, Shape, np.ndarray]:
+        lo, hi = self.size
+        kind = SHAPES[int(rng.integers(len(SHAPES)))]
+        if kind == "box":
+            shape: Shape = Box(tuple(0.5 * rng.uniform(lo, hi, 3)))
+        elif kind == "sphere":
+            shape = Sphere(0.5 * rng.uniform(lo, hi))
+        else:
+            shape = Cylinder(0.5 * rng.uniform(lo, hi), rng.uniform(lo, hi))
+        if self.config.planar:
+            R = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).as_matrix()
+        else:
+            R = Rotation.random(random_state=rng).as_matrix()
+        return kind, shape, R
+
+    def _endpoints(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        c = self.config
+        q_s = np.clip(self.q_center + rng.uniform(-1.0, 1.0, len(self.q_center)) * self.q_spread,
+                      self.lo, self.hi)
+        d = np.zeros_like(q_s)
+        d[list(c.move_joints)] = rng.normal(size=len(c.move_joints))
+        d *= rng.uniform(*c.move) / max(np.linalg.norm(d), 1e-9)
+        return q_s, np.clip(q_s + d, self.lo, self.hi)
+
+    # -- sampling --------------------------------------------------------------------------
+    def sample(self, rng: np.random.Generator) -> Scenario:
+        """A verified scenario; ``RuntimeError`` when none is found in ``max_attempts``."""
+        reasons: dict[str, int] = {}
+        for attempt in range(1, self.max_attempts + 1):
+            out = self._try(rng, attempt)
+            if isinstance(out, Scenario):
+                return out
+            reasons[out] = reasons.get(out, 0) + 1
+        raise RuntimeError(
+            f"could not place an obstacle on the nominal path of {self.config.robot!r} in "
+            f"{self.max_attempts} attempts (obstacle size {self.size} m); rejections: {reasons}"
+        )
+
+    def _try(self, rng: np.random.Generator, attempt: int) -> Scenario | str:
+        c = self.config
+        q_s, q_g = self._endpoints(rng)
+        if np.linalg.norm(q_g - q_s) < 0.5 * c.move[0]:
+            return "short motion"
+        target = c.target_links[int(rng.integers(len(c.target_links)))]
+        s_hit = rng.uniform(0.3, 0.7)
+        kind, shape, R_WO = self._shape(rng)
+        li = self._link_idx[target]
+        X = self._frames(np.stack([q_s + s * (q_g - q_s) for s in (s_hit, s_hit + 1e-3)]))
+        mesh = self.geometry.meshes[target]
+        V0 = mesh.vertices @ X[0, li, :3, :3].T + X[0, li, :3, 3]
+        V1 = mesh.vertices @ X[1, li, :3, :3].T + X[1, li, :3, 3]
+        u = V1 - V0
+        speed = np.linalg.norm(u, axis=1)
+        if speed.max() < 1e-6:
+            return "target link does not move"
+        d = u / np.maximum(speed, 1e-12)[:, None]
+        lead = np.einsum("ij,ij->i", V0 - V0.mean(axis=0), d)
+        # fast-moving vertices on the leading side: the link runs into what is put there
+        ok = (speed > 0.5 * speed.max()) & (lead >= np.quantile(lead, 0.8))
+        cand = np.flatnonzero(ok)
+        if len(cand) == 0:
+            return "no leading surface"
+        i = int(cand[rng.integers(len(cand))])
+        d_W = d[i]
+        if c.planar:
+            d_W = np.array([d_W[0], d_W[1], 0.0])
+            d_W /= max(np.linalg.norm(d_W), 1e-12)
+        overlap = rng.uniform(0.2, 0.5) * smallest_dimension(shape)
+        p_WO = V0[i] + d_W * (support(shape, R_WO, -d_W) - overlap)
+        if c.planar:
+            p_WO[2] = 0.0
+        obstacle = fcl.CollisionObject(fcl_geometry(shape), fcl.Transform(R_WO, p_WO))
+
+        S = self.samples
+        Q = q_s + np.linspace(0.0, 1.0, S + 1)[:, None] * (q_g - q_s)
+        XS = self._frames(Q)
+        # the base never moves: it must never touch the obstacle
+        if self.base_link in self._link_idx:
+            self.geometry.pose(self._pose_at(XS[0]))
+            if self.geometry.distance(obstacle, [self.base_link]) < 0.02:
+                return "touches base"
+        for k, X_k in ((0, XS[0]), (S, XS[S])):
+            self.geometry.pose(self._pose_at(X_k))
+            if self.geometry.distance(obstacle) < self.clearance:
+                return "start blocked" if k == 0 else "goal blocked"
+        for k in range(1, S):
+            self.geometry.pose(self._pose_at(XS[k]))
+            hit = self.geometry.colliding(obstacle)
+            if hit:
+                s_c = k / S
+                first = next((h for h in hit if h in c.target_links), hit[0])
+                if first not in c.target_links:
+                    return "first hit on another link"
+                if not 0.1 <= s_c <= 0.9:
+                    return "hit too early or late"
+                dq = np.abs(q_g - q_s).max()
+                return Scenario(
+                    q_start=q_s, q_goal=q_g, duration=1.5 * dq / c.nominal_speed,
+                    shape=shape, shape_name=kind, p_WO=p_WO, R_WO=R_WO,
+                    target_link=target, first_link=first, s_contact=s_c, attempts=attempt,
+                )
+        return "path misses"

@@ -1,0 +1,266 @@
+"""Scripted recovery baselines behind one interface: ``reset(info=None)``, ``act(obs)``.
+
+They see only the observation, the episode's reset ``info`` (its ``q_start``) and a
+:class:`~touchloc.envs.recovery.RobotInfo` (URDF, limits, action scale, observation layout);
+kinematics come from :mod:`touchloc.localize`, never from the simulator, so the same code
+would drive a real robot.
+
+- ``stop``: zero velocity.
+- ``reverse``: retrace the straight path back to the start, then retry the nominal motion
+  (and again after every new detection).
+- ``safe_position``: return to the start and stay there (the paper's ref. [13]).
+- ``retreat_localized``: move the localized contact point along the estimated outward normal
+  (backwards, away from the obstacle) through the damped pseudo-inverse of its Jacobian, then
+  plan a detour to the goal around a ball placed behind every contact it has localized, and
+  follow it; a new contact adds a ball and starts over.
+- ``retreat_oracle``: the same on an env with ``localization="oracle"``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from touchloc.envs.recovery import RobotInfo, robot_model
+from touchloc.localize.kinematics import forward_kinematics, point_jacobian
+
+
+class Policy(Protocol):
+    """Anything that can drive a recovery env (a baseline, or later an SB3 model adapter)."""
+
+    def reset(self, info: dict[str, Any] | None = None) -> None: ...
+
+    def act(self, obs: np.ndarray) -> np.ndarray: ...
+
+
+class Baseline:
+    """Common parsing of the observation and joint-space helpers."""
+
+    #: localization mode of the env this baseline is meant for
+    localization = "estimate"
+
+    def __init__(self, robot: RobotInfo) -> None:
+        self.robot = robot
+        self.lo = np.where(robot.has_limits, robot.lower + 0.05, -np.inf)
+        self.hi = np.where(robot.has_limits, robot.upper - 0.05, np.inf)
+        self.reset()
+
+    def reset(self, info: dict[str, Any] | None = None) -> None:
+        self.q_start = None if info is None else np.asarray(info.get("q_start"), float)
+
+    def parse(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        o = np.asarray(obs, float)
+        return {k: o[s] for k, s in self.robot.layout.items()}
+
+    def toward(self, q: np.ndarray, target: np.ndarray, speed: float = 1.0,
+               gain: float = 3.0) -> np.ndarray:
+        """Action moving straight (in joint space) to ``target``, slowing near it."""
+        v = gain * (target - q)  # rad/s
+        vmax = speed * self.robot.max_speed
+        scale = np.max(np.abs(v) / vmax)
+        if scale > 1.0:
+            v = v / scale
+        return np.clip(v / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Stop(Baseline):
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return np.zeros(self.robot.dof, np.float32)
+
+
+class SafePosition(Baseline):
+    """Go back to the start on detection and stay there."""
+
+    def reset(self, info: dict[str, Any] | None = None) -> None:
+        super().reset(info)
+        self.triggered = False
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = self.parse(obs)
+        self.triggered |= bool(o["detected"][0])
+        start = o["q"] if self.q_start is None else self.q_start
+        if not self.triggered:
+            return self.toward(o["q"], o["goal"], speed=0.75)
+        return self.toward(o["q"], start, speed=0.75)
+
+
+class Reverse(Baseline):
+    """Retrace to the start after each detection, then retry the nominal path."""
+
+    def reset(self, info: dict[str, Any] | None = None) -> None:
+        super().reset(info)
+        self.backing = False
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = self.parse(obs)
+        q = o["q"]
+        start = q if self.q_start is None else self.q_start
+        if o["detected"][0]:
+            self.backing = True
+        if self.backing and np.abs(q - start).max() < 0.05:
+            self.backing = False
+        return self.toward(q, start if self.backing else o["goal"], speed=0.75)
+
+
+class RetreatLocalized(Baseline):
+    """Retreat along the localized normal, then detour around what was touched.
+
+    ``radius``: m, the obstacle is modelled as a ball of this radius behind each localized
+    contact point (tangent to the surface there); ``margin``: m of extra clearance required
+    from the ball; ``retreat_distance``: m the contact point backs off before planning.
+    """
+
+    def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.05,
+                 retreat_distance: float = 0.05, retreat_speed: float = 0.15,
+                 points_per_body: int = 48, seed: int = 0) -> None:
+        self.radius = float(radius)
+        self.margin = float(margin)
+        self.retreat_distance = float(retreat_distance)
+        self.retreat_speed = float(retreat_speed)
+        self.model = robot_model(robot.urdf, "collision")
+        self.chain = self.model.chain
+        self.seed = seed
+        rng = np.random.default_rng(seed)
+        # control points on each body's surface, in the body frame
+        self.roots = [b.root for b in self.model.bodies]
+        pts = []
+        for b in self.model.bodies:
+            v = np.unique(b.triangles.reshape(-1, 3).round(6), axis=0)
+            pts.append(v[rng.choice(len(v), points_per_body, replace=len(v) < points_per_body)])
+        self.points_T = np.stack(pts).transpose(0, 2, 1)  # (B, 3, P) body frame
+        self.body_links = [self.chain.link_index(b.name) for b in self.model.bodies]
+        super().__init__(robot)
+
+    def reset(self, info: dict[str, Any] | None = None) -> None:
+        super().reset(info)
+        self.balls: list[tuple[np.ndarray, float]] = []  # (centre (3,) m, radius m)
+        self.mode = "nominal"
+        self.path: list[np.ndarray] = []
+        self.contact: tuple[int, np.ndarray, np.ndarray, float] | None = None
+        self.p_B: np.ndarray | None = None
+        self.rng = np.random.default_rng(self.seed)
+
+    # -- kinematics ------------------------------------------------------------------------
+    def _world_points(self, Q: np.ndarray) -> np.ndarray:
+        """Control points (C, B·P, 3) m for configurations Q (C, n)."""
+        X = forward_kinematics(self.chain, Q)[:, self.roots]  # (C, B, 4, 4)
+        W = X[:, :, :3, :3] @ self.points_T + X[:, :, :3, 3:]  # (C, B, 3, P)
+        return W.transpose(0, 1, 3, 2).reshape(len(Q), -1, 3)
+
+    def _free(self, Q: np.ndarray, shrink: float = 1.0) -> np.ndarray:
+        """(C,) bool: every control point clears every ball by the margin."""
+        if not self.balls:
+            return np.ones(len(Q), bool)
+        P = self._world_points(Q)
+        ok = np.ones(len(Q), bool)
+        for c, r in self.balls:
+            d = np.linalg.norm(P - c, axis=2).min(axis=1)
+            ok &= d > shrink * r + self.margin
+        return ok
+
+    def _segment_free(self, a: np.ndarray, b: np.ndarray, shrink: float) -> bool:
+        k = max(2, int(np.ceil(np.abs(b - a).max() / 0.04)))
+        Q = a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a)
+        return bool(self._free(Q, shrink).all())
+
+    def _plan(self, q: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
+        """Waypoints from q to goal clearing the balls: straight, else one or two via points
+        sampled around the straight path (shortest found); shrinks the balls if needed."""
+        for shrink in (1.0, 0.75, 0.5, 0.25):
+            if self._segment_free(q, goal, shrink):
+                return [goal]
+            for sigma in (0.3, 0.6, 1.0, 1.5):
+                n = 64
+                s = self.rng.uniform(0.1, 0.9, (n, 1))
+                V = np.clip(q + s * (goal - q) + self.rng.normal(0.0, sigma, (n, len(q))),
+                            self.lo, self.hi)
+                V = V[self._free(V, shrink)]
+                # shortest first: the first feasible one is the best of this batch
+                L = np.linalg.norm(V - q, axis=1) + np.linalg.norm(goal - V, axis=1)
+                V = V[np.argsort(L)]
+                for v in V[:24]:
+                    if self._segment_free(q, v, shrink) and self._segment_free(v, goal, shrink):
+                        return [v, goal]
+                free_v = np.ones(len(V), bool)
+                # two via points: first retreat-side, then around
+                for v in V[free_v][:16]:
+                    if not self._segment_free(q, v, shrink):
+                        continue
+                    W = np.clip(v + 0.5 * (goal - v) + self.rng.normal(0.0, sigma, (16, len(q))),
+                                self.lo, self.hi)
+                    for w in W[self._free(W, shrink)]:
+                        if self._segment_free(v, w, shrink) and self._segment_free(w, goal, shrink):
+                            return [v, w, goal]
+        return [goal]
+
+    # -- policy ----------------------------------------------------------------------------
+    def _remember(self, o: dict[str, np.ndarray]) -> None:
+        body = int(np.argmax(o["link"])) if o["link"].max() > 0.5 else -1
+        if body < 0 or not np.any(o["n_W"]):
+            return
+        p_W, n_W = o["p_W"].copy(), o["n_W"] / max(np.linalg.norm(o["n_W"]), 1e-9)
+        X = forward_kinematics(self.chain, o["q"])[self.roots[body]]
+        self.contact = (body, p_W, n_W, float(o["force"][0]))
+        self.p_B = X[:3, :3].T @ (p_W - X[:3, 3])
+        self.p_start = p_W
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = self.parse(obs)
+        q, goal = o["q"], o["goal"]
+        if o["detected"][0]:
+            if self.mode != "retreat":
+                self.mode = "retreat"
+                self.contact = None
+            self._remember(o)
+        if self.mode == "retreat":
+            if self.contact is None:
+                return self.toward(q, q)  # no localization: nothing to retreat along
+            body, p0, n_W, _ = self.contact
+            X = forward_kinematics(self.chain, q)
+            R, t = X[self.roots[body], :3, :3], X[self.roots[body], :3, 3]
+            p_now = R @ self.p_B + t
+            backed = float(-(p_now - p0) @ n_W)
+            if not o["detected"][0] and backed >= self.retreat_distance:
+                c = p0 + self.radius * n_W
+                self.balls.append((c, self.radius))
+                self.path = self._plan(q, goal)
+                self.mode = "follow"
+            else:
+                J = point_jacobian(self.chain, X, self.body_links[body], p_now)
+                lam = 0.05
+                v = -self.retreat_speed * n_W
+                qd = J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(3), v)
+                return np.clip(qd / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
+        if self.mode == "follow" and self.path:
+            target = self.path[0]
+            if len(self.path) > 1 and np.abs(target - q).max() < 0.08:
+                self.path.pop(0)
+                target = self.path[0]
+            return self.toward(q, target, speed=0.5)
+        return self.toward(q, goal, speed=0.75)
+
+
+class RetreatOracle(RetreatLocalized):
+    localization = "oracle"
+
+
+BASELINES: dict[str, type[Baseline]] = {
+    "stop": Stop,
+    "reverse": Reverse,
+    "safe_position": SafePosition,
+    "retreat_localized": RetreatLocalized,
+    "retreat_oracle": RetreatOracle,
+}
+
+
+def make_baseline(name: str, robot: RobotInfo) -> Baseline:
+    """Baseline ``name`` for a robot (``env.unwrapped.robot_info``)."""
+    try:
+        cls = BASELINES[name]
+    except KeyError:
+        raise ValueError(f"unknown baseline {name!r}; baselines are {sorted(BASELINES)}") from None
+    return cls(robot)
