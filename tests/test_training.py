@@ -137,3 +137,30 @@ def test_shipped_configs_are_valid():
         cfg = cfgmod.load(path, algo, f"touchloc/{env}")
         cfgmod.algo_kwargs(cfg)
         assert cfg.n_envs <= 2  # the shared 2-core machine
+
+
+@pytest.fixture(scope="module")
+def planar_run(tmp_path_factory):
+    envs = pytest.importorskip("touchloc.envs")
+    env_id = "touchloc/PlanarArmRecovery-v0"
+    if env_id not in getattr(envs, "ENV_IDS", ()):
+        pytest.skip("recovery envs not registered")
+    out = tmp_path_factory.mktemp("planar")
+    return env_id, train(
+        env_id, "ppo", timesteps=512, seed=1, out=out, n_envs=1, localization="oracle",
+        overrides={"n_steps": 256, "batch_size": 64, "n_epochs": 1},
+        eval_freq=10_000, eval_episodes=1, checkpoint_freq=0, progress=False,
+    )
+
+
+def test_real_env_train_then_evaluate_is_reproducible(planar_run):
+    evaluate = pytest.importorskip("touchloc.training.evaluate").evaluate
+    env_id, run = planar_run
+    policy = SB3Policy(run)
+    assert policy.env_kwargs == {"localization": "oracle"}
+    first = evaluate(env_id, policy, 2, seed=11, progress=False, localization="oracle")
+    again = evaluate(env_id, SB3Policy(run), 2, seed=11, progress=False, localization="oracle")
+    for d in (first, again):
+        d.pop("wall_s", None)
+    assert first == again
+    assert first["episodes"] == 2 and 0.0 <= first["success_rate"] <= 1.0

@@ -74,15 +74,43 @@ def summarize(per_episode: dict[str, Sequence]) -> dict[str, Any]:
     return out
 
 
-def _per_episode(result: dict[str, Any]) -> dict[str, list]:
-    """Per-episode lists from an ``evaluate`` result (its ``per_episode`` records)."""
-    records = result.get("per_episode")
-    if records is None:
-        raise KeyError("evaluate() result has no 'per_episode' records; cannot compute intervals")
-    if isinstance(records, dict):
-        return {k: list(v) for k, v in records.items()}
-    keys = {k for r in records for k in r}
-    return {k: [r.get(k) for r in records] for k in keys}
+def _episode_values(result: dict[str, Any]) -> dict[str, Any]:
+    """One episode's values from a one-episode ``evaluate`` result (its summary is the value)."""
+    tts = result.get("time_to_separation_median")
+    return {
+        "success": result["success_rate"] > 0.5,
+        "peak_force": result["peak_force_median"],
+        "time_to_separation": math.nan if tts is None else tts,
+        "recontact": result["recontact_rate"] > 0.5,
+    }
+
+
+def evaluate_episodes(
+    env_id: str,
+    agent: Any,
+    episodes: int,
+    seed: int,
+    progress: bool = False,
+    desc: str = "",
+    **env_kwargs: Any,
+) -> tuple[dict[str, Any], dict[str, list]]:
+    """Per-episode values of ``agent`` on episodes ``seed .. seed + episodes - 1``.
+
+    ``evaluate`` reports medians and rates only; the intervals need every episode, so each one
+    is its own one-episode ``evaluate`` call (episode i is ``reset(seed=seed + i)`` either way,
+    so these are exactly the episodes ``evaluate(..., episodes, seed)`` runs).
+    """
+    from touchloc.training.evaluate import evaluate
+
+    per: dict[str, list] = {m[1]: [] for m in METRICS}
+    from tqdm import tqdm
+
+    for i in tqdm(range(int(episodes)), desc=desc, disable=not progress, file=sys.stderr):
+        res = evaluate(env_id, agent, 1, seed + i, progress=False, **env_kwargs)
+        for key, value in _episode_values(res).items():
+            per[key].append(value)
+    summary = {"episodes": int(episodes)}
+    return summary, per
 
 
 def _obs_shape(env_id: str, localization: str) -> tuple[int, ...]:
@@ -102,11 +130,14 @@ def agents(
 ) -> list[tuple[str, str, Any]]:
     """(kind, name, factory) for each baseline and policy; a factory returns a fresh agent."""
     from touchloc.training import baselines as bl
+    from touchloc.training.evaluate import baseline_factory
     from touchloc.training.policy import SB3Policy, shipped_policies
 
     out: list[tuple[str, str, Any]] = []
     for name in baselines if baselines is not None else bl.BASELINES:
-        out.append(("baseline", name, name))
+        if name not in bl.BASELINES:
+            raise ValueError(f"unknown baseline {name!r}; baselines are {sorted(bl.BASELINES)}")
+        out.append(("baseline", name, baseline_factory(name)))
     specs = list(policies) if policies is not None else [str(p) for p in shipped_policies(env_id)]
     for spec in specs:
         policy = SB3Policy(spec)
@@ -127,8 +158,6 @@ def compare(
     progress: bool = True,
 ) -> list[dict[str, Any]]:
     """Evaluate every agent under every localization; one summarized row each."""
-    from touchloc.training.evaluate import evaluate
-
     rows = []
     shapes = {loc: _obs_shape(env_id, loc) for loc in localizations}
     todo = [(a, loc) for a in agents(env_id, baselines, policies) for loc in localizations]
@@ -139,13 +168,12 @@ def compare(
                 print(f"compare: {name} cannot see localization={loc} "
                       f"(obs {shapes[loc]} vs {want})", file=sys.stderr)
                 continue
-        if progress:
-            print(f"compare: {name} localization={loc} ({episodes} episodes)", file=sys.stderr)
-        result = evaluate(env_id, agent, episodes, seed, localization=loc)
-        trained = agent.env_kwargs.get("localization", "default") if kind == "policy" else ""
+        summary, per = evaluate_episodes(env_id, agent, episodes, seed, progress,
+                                         f"{name} localization={loc}", localization=loc)
+        trained = agent.env_kwargs.get("localization", "estimate") if kind == "policy" else ""
         row = {"agent": name, "kind": kind, "trained_with": trained, "localization": loc,
-               "episodes": result.get("episodes", episodes)}
-        row.update(summarize(_per_episode(result)))
+               "episodes": summary["episodes"]}
+        row.update(summarize(per))
         rows.append(row)
     return rows
 

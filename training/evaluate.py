@@ -110,7 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from touchloc.training.baselines import BASELINES
 
     parser.add_argument("--env", required=True, help=f"env id, one of {list(ENV_IDS)}")
-    parser.add_argument("--baseline", required=True, choices=sorted(BASELINES))
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--baseline", choices=sorted(BASELINES))
+    who.add_argument("--policy", default=None,
+                     help="a trained SB3 policy: run dir, model.zip, shipped name or env id "
+                          "(see touchloc.training.policy)")
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
     parser.add_argument("--localization", choices=["estimate", "oracle", "none"], default=None,
@@ -126,9 +130,18 @@ def run(args: argparse.Namespace) -> int:
     if args.env not in ENV_IDS:
         print(f"unknown env id {args.env!r}; ids are {list(ENV_IDS)}", file=sys.stderr)
         return 2
-    loc = args.localization or BASELINES[args.baseline].localization
-    res = evaluate(args.env, baseline_factory(args.baseline), args.episodes, args.seed,
-                   progress=not args.no_progress, name=args.baseline, localization=loc)
+    if args.policy is not None:
+        from touchloc.training.policy import SB3Policy
+
+        policy = SB3Policy(args.policy)
+        # default: the sensing the policy was trained with
+        loc = args.localization or policy.env_kwargs.get("localization", "estimate")
+        res = evaluate(args.env, policy, args.episodes, args.seed,
+                       progress=not args.no_progress, name=policy.name, localization=loc)
+    else:
+        loc = args.localization or BASELINES[args.baseline].localization
+        res = evaluate(args.env, baseline_factory(args.baseline), args.episodes, args.seed,
+                       progress=not args.no_progress, name=args.baseline, localization=loc)
     text = json.dumps(res, indent=2)
     print(text)
     if args.json is not None:

@@ -125,7 +125,7 @@ class SB3Policy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
-    def reset(self) -> None:
+    def reset(self, info: dict[str, Any] | None = None) -> None:
         """Start of an episode (the MLP policies are stateless)."""
 
     def act(self, obs: np.ndarray) -> np.ndarray:

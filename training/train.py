@@ -42,7 +42,10 @@ def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir:
 
     factory = functools.partial(make_env, env_id, env_kwargs)
     cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
-    return make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=cls, monitor_dir=monitor_dir)
+    # the recovery envs report success in info: record it per training episode as well
+    monitor = {"info_keywords": ("is_success",)} if env_id.startswith("touchloc/") else None
+    return make_vec_env(factory, n_envs=n_envs, seed=seed, vec_env_cls=cls,
+                        monitor_dir=monitor_dir, monitor_kwargs=monitor)
 
 
 def _callbacks(run_dir: Path, eval_env, n_envs: int, total: int, opts: dict[str, Any]):
@@ -249,19 +252,25 @@ def _metrics(run_dir: Path, resolved: dict, wall: float, steps: int) -> dict[str
 
 
 def _monitor_curve(run_dir: Path):
-    import numpy as np
+    """Training episodes of every env in wall-time order: (steps, return, success or None)."""
+    import csv
 
     rows = []
     for f in sorted((run_dir / "monitor").glob("*.monitor.csv")):
-        data = np.genfromtxt(f, delimiter=",", skip_header=2, ndmin=2)
-        if data.size:
-            rows.append(data[:, :3])
+        with open(f) as fh:
+            fh.readline()  # the JSON header line
+            for r in csv.DictReader(fh):
+                ok = r.get("is_success")
+                rows.append((float(r["t"]), float(r["l"]), float(r["r"]),
+                             None if ok is None else ok == "True"))
     if not rows:
         return None
-    # columns r, l, t: order the episodes of all envs by wall time, count steps across them
-    data = np.concatenate(rows)
-    data = data[np.argsort(data[:, 2])]
-    return np.cumsum(data[:, 1]), data[:, 0]
+    rows.sort()
+    import numpy as np
+
+    steps = np.cumsum([r[1] for r in rows])
+    success = None if rows[0][3] is None else np.array([r[3] for r in rows], float)
+    return steps, np.array([r[2] for r in rows]), success
 
 
 def plot_learning_curve(run_dir: str | Path) -> Path:
@@ -277,18 +286,24 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
     train_curve = _monitor_curve(run_dir)
     if train_curve is not None:
-        x, r = train_curve
+        x, r, ok = train_curve
         k = max(1, len(r) // 50)
-        smooth = np.convolve(r, np.ones(k) / k, mode="valid")
-        ax.plot(x[k - 1 :], smooth, color="0.6", label=f"train (mean of {k})")
+        box = np.ones(k) / k
+        ax.plot(x[k - 1 :], np.convolve(r, box, mode="valid"), color="0.6",
+                label=f"train (mean of {k})")
+        if ok is not None:
+            ax2.plot(x[k - 1 :], np.convolve(ok, box, mode="valid"), color="0.6",
+                     label=f"train (mean of {k})")
     if "eval_timesteps" in metrics:
         ax.plot(metrics["eval_timesteps"], metrics["eval_mean_reward"], "o-", label="eval")
     ax.set_xlabel("timesteps")
     ax.set_ylabel("episode return")
     ax.legend(loc="lower right")
     if "eval_success_rate" in metrics:
-        ax2.plot(metrics["eval_timesteps"], metrics["eval_success_rate"], "o-", color="C2")
+        ax2.plot(metrics["eval_timesteps"], metrics["eval_success_rate"], "o-", color="C2",
+                 label="eval")
         ax2.set_ylim(-0.02, 1.02)
+        ax2.legend(loc="upper left")
     ax2.set_xlabel("timesteps")
     ax2.set_ylabel("eval success rate")
     title = f"{metrics['env']} {metrics['algo'].upper()} seed {metrics['seed']}"
