@@ -39,18 +39,16 @@ def _alpha_range(
     c0: np.ndarray, c1: np.ndarray, lo: np.ndarray, hi: np.ndarray
 ) -> tuple[float, float]:
     """Interval of α in [0, 1] with ``lo <= c0 + α c1 <= hi`` for every entry (may be empty)."""
-    a_lo, a_hi = 0.0, 1.0
+    zero = c1 == 0.0
+    if np.any(zero & ((c0 < lo) | (c0 > hi))):
+        return 1.0, 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         t1 = (lo - c0) / c1
         t2 = (hi - c0) / c1
-    for c, x, y, l_, h_, c0_ in zip(c1, t1, t2, lo, hi, c0, strict=True):
-        if c == 0.0:
-            if not l_ <= c0_ <= h_:
-                return 1.0, 0.0
-            continue
-        x, y = (x, y) if c > 0 else (y, x)
-        a_lo, a_hi = max(a_lo, x), min(a_hi, y)
-    return a_lo, a_hi
+    pos = c1 > 0.0
+    a = np.where(zero, -np.inf, np.where(pos, t1, t2))
+    b = np.where(zero, np.inf, np.where(pos, t2, t1))
+    return max(0.0, float(a.max())), min(1.0, float(b.min()))
 
 
 def check_command(x: object, n: int, what: str) -> np.ndarray:
@@ -171,6 +169,13 @@ class Arm:
         self.home = np.clip(np.zeros(self.dof), lo + 0.25 * span, hi - 0.25 * span)
 
         self.record_link_frames = record_link_frames
+        self._resets = 0
+        self._state_key: tuple[int, int] | None = None
+        self._dyn_key: tuple[int, int] | None = None
+        self._emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
+        self._vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
+        self._q_lo = np.where(self.has_limits, self.lower + _LIMIT_MARGIN, -np.inf)
+        self._q_hi = np.where(self.has_limits, self.upper - _LIMIT_MARGIN, np.inf)
         self.set_gains(_DEFAULT_OMEGA, _DEFAULT_ZETA)
         self._tau_raw: np.ndarray | None = None
         self._target = (self.home.copy(), np.zeros(self.dof), np.zeros(self.dof))
@@ -186,17 +191,43 @@ class Arm:
         qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "qd")
         for j, qj, vj in zip(self.joints, q, qd, strict=True):
             self._c.resetJointState(self.id, j, float(qj), float(vj))
+        self._resets += 1  # invalidates the cached state and dynamics
         self.pre = None
         self.hold(q)
 
     @property
     def state(self) -> tuple[np.ndarray, np.ndarray]:
-        """Joint positions (n,) rad and velocities (n,) rad/s."""
-        states = self._c.getJointStates(self.id, self.joints)
-        return (
-            np.array([s[0] for s in states], float),
-            np.array([s[1] for s in states], float),
-        )
+        """Joint positions (n,) rad and velocities (n,) rad/s (copies)."""
+        q, qd = self._state()
+        return q.copy(), qd.copy()
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        # read once per physics step: the controller and the observer share it
+        key = (self.sim.n_steps, self._resets)
+        if self._state_key != key:
+            states = self._c.getJointStates(self.id, self.joints)
+            self._q = np.array([s[0] for s in states], float)
+            self._qd = np.array([s[1] for s in states], float)
+            self._state_key = key
+        return self._q, self._qd
+
+    def dynamics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, qd, M, h)`` now: state (n,), mass matrix (n, n), bias ``C q̇ + g`` (n,).
+
+        Computed once per physics step and shared by the tracking controller and the
+        momentum observer (two PyBullet calls a step instead of five). Treat as read-only.
+        """
+        key = (self.sim.n_steps, self._resets)
+        if self._dyn_key != key:
+            q, qd = self._state()
+            ql = q.tolist()
+            self._M = np.array(self._c.calculateMassMatrix(self.id, ql), float)
+            self._h = np.array(
+                self._c.calculateInverseDynamics(self.id, ql, qd.tolist(), [0.0] * self.dof),
+                float,
+            )
+            self._dyn_key = key
+        return self._q, self._qd, self._M, self._h
 
     @property
     def q(self) -> np.ndarray:
@@ -318,18 +349,25 @@ class Arm:
         q = check_command(q, self.dof, "target q")
         qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "target qd")
         qdd = np.zeros(self.dof) if qdd is None else check_command(qdd, self.dof, "target qdd")
-        lo = np.where(self.has_limits, self.lower + _LIMIT_MARGIN, -np.inf)
-        hi = np.where(self.has_limits, self.upper - _LIMIT_MARGIN, np.inf)
-        vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
-        self._target = (np.clip(q, lo, hi), np.clip(qd, -vmax, vmax), qdd)
+        vmax = self._vmax
+        self._target = (np.clip(q, self._q_lo, self._q_hi), np.clip(qd, -vmax, vmax), qdd)
         self._tau_raw = None
 
     def hold(self, q: np.ndarray | None = None) -> None:
         """Hold position ``q`` (default: where the arm is)."""
         self.set_target(self.q if q is None else q)
 
-    def control_torque(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    def control_torque(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        M: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Torque (n,) N·m the current command asks for at state (q, qd), limits enforced.
+
+        ``M`` (n, n) and ``h`` (n,) at (q, qd), when the caller has them, save two
+        inverse-dynamics calls.
 
         Tracking: ``τ = M (q̈_d + α a_pd) + h`` with the PD acceleration ``a_pd`` scaled by one
         ``α ∈ [0, 1]``, the largest that keeps every torque within its effort limit and every
@@ -337,14 +375,18 @@ class Arm:
         clipping joints one by one) keeps the joints decoupled, so saturating one joint
         does not fling the light distal ones.
         """
-        emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
+        emax = self._emax
         if self._tau_raw is not None:
             return np.clip(self._tau_raw, -emax, emax)
         q_d, qd_d, qdd_d = self._target
         a_pd = self.kp * (q_d - q) + self.kd * (qd_d - qd)
-        tau0 = self.inverse_dynamics(q, qd, qdd_d)
-        m = self.inverse_dynamics(q, qd, qdd_d + a_pd) - tau0  # = M a_pd
-        vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
+        if M is None or h is None:
+            tau0 = self.inverse_dynamics(q, qd, qdd_d)
+            m = self.inverse_dynamics(q, qd, qdd_d + a_pd) - tau0  # = M a_pd
+        else:
+            tau0 = M @ qdd_d + h
+            m = M @ a_pd
+        vmax = self._vmax
         dt = self.sim.timestep
         a_lo, a_hi = _alpha_range(tau0, m, -emax, emax)
         v_lo, v_hi = _alpha_range(qd + dt * qdd_d, dt * a_pd, -vmax, vmax)
@@ -353,12 +395,12 @@ class Arm:
         return np.clip(tau0 + alpha * m, -emax, emax)
 
     def _pre_step(self) -> None:
-        q, qd = self.state
-        tau = self.control_torque(q, qd)
+        q, qd, M, h = self.dynamics()
+        tau = self.control_torque(q, qd, M, h)
         # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep.
         self._c.setJointMotorControlArray(self.id, self.joints, p.TORQUE_CONTROL, forces=tau)
         self.tau_cmd = tau
         p_WL = R_WL = None
         if self.record_link_frames:
             p_WL, R_WL = self.link_frames()
-        self.pre = PreStep(q=q, qd=qd, tau_cmd=tau, p_WL=p_WL, R_WL=R_WL)
+        self.pre = PreStep(q=q.copy(), qd=qd.copy(), tau_cmd=tau, p_WL=p_WL, R_WL=R_WL)

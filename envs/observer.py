@@ -48,9 +48,8 @@ class MomentumObserver:
 
     def reset(self) -> None:
         """Start over from the arm's current state with a zero estimate."""
-        q, qd = self.arm.state
-        self._M = self.arm.mass_matrix(q)
-        self._h = self.arm.bias_torque(q, qd)
+        _, qd, M, h = self.arm.dynamics()
+        self._M, self._h = M, h
         self._p0 = self._M @ qd
         self._integral = np.zeros(self.arm.dof)
         self.estimate = np.zeros(self.arm.dof)
@@ -65,13 +64,12 @@ class MomentumObserver:
                 f"{self._step}, simulator at {arm.sim.n_steps}); call reset() after jumps"
             )
         self._step = arm.sim.n_steps
-        q, qd = arm.state
-        M = arm.mass_matrix(q)
+        _, qd, M, h = arm.dynamics()  # shared with the controller's next substep
         dt = arm.sim.timestep
         self._integral += dt * (arm.tau_cmd - self._h + self.estimate) + (M - self._M) @ qd
         self.estimate = self.gain * (M @ qd - self._p0 - self._integral)
         self._M = M
-        self._h = arm.bias_torque(q, qd)
+        self._h = h
         return self.estimate
 
 

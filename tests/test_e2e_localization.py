@@ -23,11 +23,12 @@ def test_collisions_on_distal_links_are_localized(curved_localizer):
                for link in ("link5", "link6", "link7") for _ in range(3)]
     assert all(r.detected for r in results)
     table = summarize(results)
-    # every contact is placed within 2 cm, whichever link it landed on
-    assert sum(r.error_m < 0.02 for r in results) >= len(results) - 1, table
     # the region covers the truth: the calibrated uncertainty is not decorative
     assert sum(r.in_region for r in results) >= len(results) - 1, table
+    # links moved by >= 5 joints: right link and within 2 cm (a link moved by 4 joints, hit
+    # when aiming at link5, only has a family of explanations)
     distal = [r for r in results
               if r.true_link in ("link5", "link6", "link7") and r.links_touched == 1]
     assert len(distal) >= 5, table
     assert sum(r.est_link == r.true_link for r in distal) >= len(distal) - 1, table
+    assert sum(r.error_m < 0.02 for r in distal) >= len(distal) - 1, table
