@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+from numba import njit
 
 from touchloc.envs.sim import Simulator
 
@@ -35,20 +36,37 @@ def resolve_urdf(robot: str | Path) -> Path:
     return path.resolve()
 
 
-def _alpha_range(
-    c0: np.ndarray, c1: np.ndarray, lo: np.ndarray, hi: np.ndarray
-) -> tuple[float, float]:
+@njit(cache=True)
+def _alpha_range(c0, c1, lo, hi):
     """Interval of α in [0, 1] with ``lo <= c0 + α c1 <= hi`` for every entry (may be empty)."""
-    zero = c1 == 0.0
-    if np.any(zero & ((c0 < lo) | (c0 > hi))):
-        return 1.0, 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1 = (lo - c0) / c1
-        t2 = (hi - c0) / c1
-    pos = c1 > 0.0
-    a = np.where(zero, -np.inf, np.where(pos, t1, t2))
-    b = np.where(zero, np.inf, np.where(pos, t2, t1))
-    return max(0.0, float(a.max())), min(1.0, float(b.min()))
+    a_lo, a_hi = 0.0, 1.0
+    for i in range(c0.shape[0]):
+        c = c1[i]
+        if c == 0.0:
+            if c0[i] < lo[i] or c0[i] > hi[i]:
+                return 1.0, 0.0
+            continue
+        x = (lo[i] - c0[i]) / c
+        y = (hi[i] - c0[i]) / c
+        if c < 0.0:
+            x, y = y, x
+        a_lo = max(a_lo, x)
+        a_hi = min(a_hi, y)
+    return a_lo, a_hi
+
+
+@njit(cache=True)
+def _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, kp, kd, emax, vmax, dt):
+    """Computed torque ``M (q̈_d + α a_pd) + h`` with the largest α ∈ [0, 1] that keeps every
+    torque within ``emax`` and every next-step velocity within ``vmax`` (see control_torque)."""
+    a_pd = kp * (q_d - q) + kd * (qd_d - qd)
+    tau0 = M @ qdd_d + h
+    m = M @ a_pd
+    a_lo, a_hi = _alpha_range(tau0, m, -emax, emax)
+    v_lo, v_hi = _alpha_range(qd + dt * qdd_d, dt * a_pd, -vmax, vmax)
+    lo, hi = max(a_lo, v_lo), min(a_hi, v_hi)
+    alpha = hi if lo <= hi else (a_hi if a_lo <= a_hi else 0.0)
+    return np.minimum(np.maximum(tau0 + alpha * m, -emax), emax)
 
 
 def check_command(x: object, n: int, what: str) -> np.ndarray:
@@ -170,6 +188,7 @@ class Arm:
 
         self.record_link_frames = record_link_frames
         self._resets = 0
+        self._ramp_t0: float | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int] | None = None
         self._emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
@@ -341,16 +360,20 @@ class Arm:
         q: np.ndarray,
         qd: np.ndarray | None = None,
         qdd: np.ndarray | None = None,
+        ramp: bool = False,
     ) -> None:
         """Track ``q`` (n,) rad, ``qd`` (n,) rad/s, ``qdd`` (n,) rad/s² by computed torque.
 
-        Targets are clipped inside position limits and velocity limits before use.
+        Targets are clipped inside position limits and velocity limits before use. With
+        ``ramp`` the position target moves on at ``qd``: the step that starts ``t`` s after this
+        call tracks ``q + (t + dt) qd`` — one call per control period instead of one per step.
         """
         q = check_command(q, self.dof, "target q")
         qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "target qd")
         qdd = np.zeros(self.dof) if qdd is None else check_command(qdd, self.dof, "target qdd")
-        vmax = self._vmax
-        self._target = (np.clip(q, self._q_lo, self._q_hi), np.clip(qd, -vmax, vmax), qdd)
+        qd = np.minimum(np.maximum(qd, -self._vmax), self._vmax)
+        self._ramp_t0 = self.sim.time - self.sim.timestep if ramp else None
+        self._target = (q if ramp else np.minimum(np.maximum(q, self._q_lo), self._q_hi), qd, qdd)
         self._tau_raw = None
 
     def hold(self, q: np.ndarray | None = None) -> None:
@@ -379,20 +402,14 @@ class Arm:
         if self._tau_raw is not None:
             return np.clip(self._tau_raw, -emax, emax)
         q_d, qd_d, qdd_d = self._target
-        a_pd = self.kp * (q_d - q) + self.kd * (qd_d - qd)
+        if self._ramp_t0 is not None:
+            q_d = q_d + (self.sim.time - self._ramp_t0) * qd_d
+            q_d = np.minimum(np.maximum(q_d, self._q_lo), self._q_hi)
         if M is None or h is None:
-            tau0 = self.inverse_dynamics(q, qd, qdd_d)
-            m = self.inverse_dynamics(q, qd, qdd_d + a_pd) - tau0  # = M a_pd
-        else:
-            tau0 = M @ qdd_d + h
-            m = M @ a_pd
-        vmax = self._vmax
-        dt = self.sim.timestep
-        a_lo, a_hi = _alpha_range(tau0, m, -emax, emax)
-        v_lo, v_hi = _alpha_range(qd + dt * qdd_d, dt * a_pd, -vmax, vmax)
-        lo, hi = max(a_lo, v_lo), min(a_hi, v_hi)
-        alpha = hi if lo <= hi else a_hi if a_lo <= a_hi else 0.0
-        return np.clip(tau0 + alpha * m, -emax, emax)
+            M = self.mass_matrix(q)
+            h = self.bias_torque(q, qd)
+        return _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, self.kp, self.kd, emax,
+                                self._vmax, self.sim.timestep)
 
     def _pre_step(self) -> None:
         q, qd, M, h = self.dynamics()

@@ -351,9 +351,9 @@ class RecoveryEnv(gym.Env):
         clear_before = self.clear
         was_in_contact = self.in_contact
         self._impulse = np.zeros(3)
+        self.arm.set_target(self.q_ref, qd_cmd, ramp=True)
+        self.q_ref = np.clip(self.q_ref + self.n_sub * dt * qd_cmd, lo, hi)
         for k in range(self.n_sub):
-            self.q_ref = np.clip(self.q_ref + dt * qd_cmd, lo, hi)
-            self.arm.set_target(self.q_ref, qd_cmd)
             if k == self.n_sub - 1:
                 self.arm.record_link_frames = True  # contacts() of the last substep need them
             self._substep()
