@@ -3,10 +3,13 @@
 Random single contacts (a body chosen uniformly, a face by area among its searchable faces, a
 uniform point on it, a force of 10–30 N uniform inside the friction cone, μ = 0.5, q uniform
 within the joint limits), τ = Jᵀf from the model plus Gaussian noise. Prints, per true link,
-correct-link %, position error median/p90 (mm), region coverage (true face inside
-``est.region``, unresolved clusters included) and size; per strategy latency median/p99,
-NNLS solves and the agreement of hierarchical with brute force; and a scaling table over the
-same links remeshed (midpoint subdivision of the collision meshes) to ~1k/10k/100k faces.
+correct-link % of the answer (``est.best``, per the localizer's ``select``) and of the
+minimum-residual face (``est.optimum``), position error median/p90 (mm), region coverage
+(true face inside ``est.region``, cells and unresolved clusters included) and size (faces
+certified under the threshold, faces possibly under); per strategy latency median/p99, NNLS
+solves and the agreement of hierarchical with brute force (optimum residuals); and a scaling
+table over the same links remeshed (midpoint subdivision of the collision meshes) to
+~1k/10k/100k faces.
 """
 
 from __future__ import annotations
@@ -39,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scaling", type=int, default=20,
                         help="queries per size in the scaling table (0: skip it)")
     parser.add_argument("--scaling-sizes", type=int, nargs="+", default=[1000, 10000, 100000])
+    parser.add_argument("--scaling-brute", type=int, default=5,
+                        help="brute-force queries per size in the scaling table (it is slow)")
+    parser.add_argument("--select", default=None, choices=("evidence", "residual"),
+                        help="localizer link choice (default: its own)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
 
@@ -132,8 +139,9 @@ def run(args: argparse.Namespace) -> int:
     model = RobotModel.from_urdf(path, surface=args.surface)
     t0 = time.perf_counter()
     locs = {}
+    kw = {"select": args.select} if args.select else {}
     for s in args.strategies:
-        locs[s] = Localizer(model, friction=0.5, noise_std=args.noise[0], strategy=s)
+        locs[s] = Localizer(model, friction=0.5, noise_std=args.noise[0], strategy=s, **kw)
     print(f"  {model.n_faces} faces, {model.n_joints} joints; preparation (trees/hygiene, "
           f"cached on disk) {time.perf_counter() - t0:.1f} s; dropped buried faces: "
           f"{next(iter(locs.values())).index.dropped_buried}")
@@ -142,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
     for sigma in args.noise:
         rng = np.random.default_rng([args.seed, int(round(sigma * 1e6))])
         for s in args.strategies:
-            locs[s] = Localizer(model, friction=0.5, noise_std=sigma, strategy=s)
+            locs[s] = Localizer(model, friction=0.5, noise_std=sigma, strategy=s, **kw)
             if s == "particle":
                 locs[s].particle_filter.rng = np.random.default_rng(args.seed)
         contacts = sample_contacts(ref, args.trials, rng)
@@ -150,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
             c = contacts[0]
             loc.localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
                          force=True)
-        for i, c in enumerate(tqdm(contacts, desc=f"sigma={sigma}", leave=False)):
+        for i, c in enumerate(tqdm(contacts, desc=f"sigma={sigma}", leave=False, disable=None)):
             k = int(ref.index.bodies[c["bi"]])
             tau0, p_W = truth_tau(model, c, k)
             tau = tau0 + rng.normal(scale=sigma, size=model.n_joints)
@@ -161,15 +169,18 @@ def run(args: argparse.Namespace) -> int:
                 if s == "brute-force" and args.brute_trials is not None \
                         and i >= args.brute_trials:
                     continue
-                t = time.perf_counter()
+                t, tc = time.perf_counter(), time.process_time()
                 est = loc.localize(c["q"], tau, force=True)
                 dt = 1e3 * (time.perf_counter() - t)
+                dc = 1e3 * (time.process_time() - tc)
+                opt = est.optimum or est.best
                 rows.append(dict(
                     sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
+                    ok_opt=opt.link == link,
                     err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                     cov=est.region.contains_face(body, face), size=est.region.count,
-                    unres=est.region.n_unresolved, ms=dt, solves=est.stats["nnls_solves"],
-                    r2=est.best.residual))
+                    poss=est.region.possible, ms=dt, cpu=dc, solves=est.stats["nnls_solves"],
+                    r2=opt.residual))
     res = report(args, rows, model, ref)
     if args.scaling > 0:
         res["scaling"] = scaling(args, model if args.surface == "collision" else
@@ -187,8 +198,8 @@ def report(args, rows, model, ref) -> dict:
     main_sigma = 0.05 if 0.05 in args.noise else args.noise[0]
     for sigma in args.noise:
         print(f"\n== sigma = {sigma} N·m ==")
-        print(f"{'strategy':13s} {'link':18s} {'n':>4s} {'link%':>6s} {'err50':>7s} "
-              f"{'err90':>7s} {'cov%':>6s} {'region':>7s} {'unres':>7s}")
+        print(f"{'strategy':13s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'err50':>7s} "
+              f"{'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
         by = res["by_noise"].setdefault(str(sigma), {})
         for s in args.strategies:
             for lk in links:
@@ -198,28 +209,54 @@ def report(args, rows, model, ref) -> dict:
                     continue
                 e = np.array([r["err"] for r in R])
                 d = dict(n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
+                         optimum_link_pct=_pct([r["ok_opt"] for r in R]),
                          err_mm_median=float(np.median(e)),
                          err_mm_p90=float(np.percentile(e, 90)),
                          coverage_pct=_pct([r["cov"] for r in R]),
                          region_median=float(np.median([r["size"] for r in R])),
-                         unresolved_median=float(np.median([r["unres"] for r in R])))
+                         possible_median=float(np.median([r["poss"] for r in R])))
                 by.setdefault(s, {})[lk] = d
                 if s == args.strategies[0] and sigma == main_sigma:
                     res["links"][lk] = d
                 print(f"{s:13s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
-                      f"{d['err_mm_median']:7.1f} {d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
-                      f"{d['region_median']:7.0f} {d['unresolved_median']:7.0f}")
-    print(f"\n== strategies (all noise levels) ==\n{'strategy':13s} {'n':>5s} {'lat50 ms':>9s} "
-          f"{'lat99 ms':>9s} {'solves50':>9s}")
+                      f"{d['optimum_link_pct']:6.1f} {d['err_mm_median']:7.1f} "
+                      f"{d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
+                      f"{d['region_median']:7.0f} {d['possible_median']:7.0f}")
+            R = [r for r in rows if r["sigma"] == sigma and r["strategy"] == s]
+            if R:
+                tot = dict(correct_link_pct=_pct([r["ok"] for r in R]),
+                           optimum_link_pct=_pct([r["ok_opt"] for r in R]),
+                           coverage_pct=_pct([r["cov"] for r in R]))
+                by.setdefault(s, {})["all"] = tot
+                print(f"{s:13s} {'(all)':18s} {len(R):4d} {tot['correct_link_pct']:6.1f} "
+                      f"{tot['optimum_link_pct']:6.1f} {'':7s} {'':7s} {tot['coverage_pct']:6.1f}")
+    print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
+          f"cores are shared) ==\n{'strategy':13s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
+          f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'solves50':>9s} {'solves99':>9s}")
     for s in args.strategies:
         R = [r for r in rows if r["strategy"] == s]
         ms = np.array([r["ms"] for r in R])
+        cpu = np.array([r["cpu"] for r in R])
+        sol = np.array([r["solves"] for r in R])
         d = dict(latency_ms_median=float(np.median(ms)),
                  latency_ms_p99=float(np.percentile(ms, 99)),
-                 solves_median=float(np.median([r["solves"] for r in R])), n=len(R))
+                 cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),
+                 solves_median=float(np.median(sol)), solves_p99=float(np.percentile(sol, 99)),
+                 n=len(R))
         res["strategies"][s] = d
         print(f"{s:13s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
-              f"{d['solves_median']:9.0f}")
+              f"{d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} {d['solves_median']:9.0f} "
+              f"{d['solves_p99']:9.0f}")
+        for sigma in args.noise:
+            S = [r for r in R if r["sigma"] == sigma]
+            if len(args.noise) > 1 and S:
+                ms = np.array([r["ms"] for r in S])
+                cpu = np.array([r["cpu"] for r in S])
+                sol = np.array([r["solves"] for r in S])
+                print(f"  sigma {sigma:<5g} {len(S):5d} {np.median(ms):9.2f} "
+                      f"{np.percentile(ms, 99):9.2f} {np.median(cpu):9.2f} "
+                      f"{np.percentile(cpu, 99):9.2f} {np.median(sol):9.0f} "
+                      f"{np.percentile(sol, 99):9.0f}")
     if "hierarchical" in args.strategies and "brute-force" in args.strategies:
         H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == "hierarchical"}
         B = [r for r in rows if r["strategy"] == "brute-force"]
@@ -230,10 +267,13 @@ def report(args, rows, model, ref) -> dict:
             res["strategies"]["hierarchical"]["latency_ms_median"]
         sratio = res["strategies"]["brute-force"]["solves_median"] / \
             res["strategies"]["hierarchical"]["solves_median"]
+        cratio = res["strategies"]["brute-force"]["cpu_ms_median"] / \
+            res["strategies"]["hierarchical"]["cpu_ms_median"]
         res["speedup_median"] = ratio
+        res["cpu_speedup_median"] = cratio
         res["solve_ratio_median"] = sratio
         print(f"hierarchical = brute-force optimum (1e-9 rel) in {res['agreement_pct']:.2f} % of "
-              f"{len(B)} trials; median time ratio brute/hier {ratio:.1f}x, "
+              f"{len(B)} trials; median time ratio brute/hier {ratio:.1f}x (CPU {cratio:.1f}x), "
               f"NNLS-solve ratio {sratio:.0f}x (same run)")
     plot(args, rows, links, main_sigma)
     return res
@@ -267,29 +307,38 @@ def plot(args, rows, links, sigma) -> None:
 def scaling(args, base: RobotModel) -> list[dict]:
     out = []
     print(f"\n== scaling (collision meshes subdivided; hygiene off; {args.scaling} queries, "
-          f"sigma 0.05) ==\n{'faces/link':>10s} {'strategy':13s} {'lat50 ms':>9s} {'solves50':>9s}")
+          f"{args.scaling_brute} for brute force; sigma 0.05) ==\n{'faces/link':>10s} "
+          f"{'strategy':13s} {'lat50 ms':>9s} {'solves50':>9s} {'prep s':>7s}", flush=True)
     for target in args.scaling_sizes:
         m = subdivide_model(base, target)
         per_link = int(np.median([b.n_faces for b in m.bodies]))
         rng = np.random.default_rng([args.seed, target])
-        locs = {s: Localizer(m, noise_std=0.05, strategy=s, hygiene=False)
-                for s in args.strategies if s != "particle" or target <= 100000}
+        locs, prep = {}, {}
+        for s in args.strategies:
+            if s == "particle":
+                continue  # a baseline of its own; its cost does not scale with faces
+            t0 = time.perf_counter()
+            locs[s] = Localizer(m, noise_std=0.05, strategy=s, hygiene=False)
+            prep[s] = time.perf_counter() - t0
         ref = next(iter(locs.values()))
         cs = sample_contacts(ref, args.scaling, rng)
         for loc in locs.values():
             c = cs[0]
             loc.localize(c["q"], truth_tau(m, c, int(ref.index.bodies[c["bi"]]))[0], force=True)
+        taus = [truth_tau(m, c, int(ref.index.bodies[c["bi"]]))[0]
+                + rng.normal(scale=0.05, size=m.n_joints) for c in cs]
         for s, loc in locs.items():
             ms, sol = [], []
-            for c in cs:
-                k = int(ref.index.bodies[c["bi"]])
-                tau = truth_tau(m, c, k)[0] + rng.normal(scale=0.05, size=m.n_joints)
+            n_q = args.scaling_brute if s == "brute-force" else len(cs)
+            for c, tau in list(zip(cs, taus))[:n_q]:
                 t = time.perf_counter()
                 est = loc.localize(c["q"], tau, force=True)
                 ms.append(1e3 * (time.perf_counter() - t))
                 sol.append(est.stats["nnls_solves"])
             d = dict(faces=per_link, strategy=s, latency_ms_median=float(np.median(ms)),
-                     solves_median=float(np.median(sol)))
+                     solves_median=float(np.median(sol)), queries=len(ms),
+                     preparation_s=prep[s])
             out.append(d)
-            print(f"{per_link:10d} {s:13s} {d['latency_ms_median']:9.2f} {d['solves_median']:9.0f}")
+            print(f"{per_link:10d} {s:13s} {d['latency_ms_median']:9.2f} "
+                  f"{d['solves_median']:9.0f} {prep[s]:7.1f}", flush=True)
     return out

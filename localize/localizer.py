@@ -20,23 +20,23 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.special import chdtrc
 from scipy.stats import chi2
 
 from touchloc.localize import search
 from touchloc.localize.checks import as_vector
-from touchloc.localize.contact import (
-    ContactModel,
-    cone_directions,
-    corner_weights,
-    point_generators,
-)
+from touchloc.localize.contact import ContactModel, cone_directions
 from touchloc.localize.detect import noise_cholesky, threshold
 from touchloc.localize.hierarchy import cached_tree
 from touchloc.localize.hygiene import cached_buried
 from touchloc.localize.model import RobotModel
-from touchloc.localize.solver import contact_points, wrenches
 
 STRATEGIES = ("hierarchical", "brute-force", "particle")
+SELECTS = ("residual", "evidence")
+DEFAULT_SELECT = "residual"
+# exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
+# line of action the rule only costs time (families on links with few joints)
+MAX_TIES = 64
 
 
 @dataclass
@@ -60,14 +60,20 @@ class Hypothesis:
 
 @dataclass
 class Region:
-    """Every face whose fit is under the noise threshold: the answer's uncertainty.
+    """Where the contact may be: every face whose fit is under the noise threshold.
 
-    points (M, 3) world contact points, links (M,) link names, faces (M,) face ids within
-    their body, bodies (M,) body names; ``count`` counts every such face found even when the
-    arrays are capped (truncated). Past the cap, ``unresolved`` maps body name → face ids (k,)
-    not listed: for brute force the rest of the region, for the hierarchical search the faces
-    of clusters whose lower bound is still under the threshold (they may or may not fit: the
-    region's conservative hull).
+    Entries (M of them) are faces whose fit was evaluated and is under the threshold
+    (certified) and, for the hierarchical search, *cells*: face clusters no larger than the
+    localizer's ``region_resolution`` whose certified lower bound is under the threshold but
+    whose faces were not evaluated one by one. points (M, 3) world contact points (a cell's
+    area-weighted centroid), links (M,) link names, faces (M,) face ids within their body (a
+    cell's representative face), bodies (M,) body names, sizes (M,) faces per entry.
+
+    ``count`` counts the faces certified under the threshold (listed or not); ``possible``
+    the faces not evaluated that may still be under it (cells, and clusters left when the
+    search's region budget ran out): brute force's count lies in [count, count + possible].
+    ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
+    past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
     """
 
     points: np.ndarray
@@ -78,6 +84,8 @@ class Region:
     threshold: float
     bodies: list[str] = field(default_factory=list)
     unresolved: dict[str, np.ndarray] = field(default_factory=dict)
+    sizes: np.ndarray | None = None
+    possible: int = 0
 
     def __len__(self) -> int:
         return self.count
@@ -97,12 +105,13 @@ class Region:
         return int(sum(len(v) for v in self.unresolved.values()))
 
     def summary(self) -> dict:
-        """Count, unresolved count, links (name → faces) and spread (m) of the region."""
+        """Counts (certified, possible, unresolved), links (name → entries), spread (m)."""
         links: dict[str, int] = {}
         for lk in self.links:
             links[lk] = links.get(lk, 0) + 1
-        return {"count": self.count, "unresolved": self.n_unresolved, "links": links,
-                "spread_m": self.spread, "truncated": self.truncated}
+        return {"count": self.count, "possible": self.possible,
+                "unresolved": self.n_unresolved, "links": links, "spread_m": self.spread,
+                "truncated": self.truncated}
 
     def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
         """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point?"""
@@ -123,7 +132,14 @@ class Region:
 
 @dataclass
 class Estimate:
-    """What the localizer concluded from one (q, τ)."""
+    """What the localizer concluded from one (q, τ).
+
+    best: the answer (per the localizer's ``select``); optimum: the minimum-residual
+    hypothesis (the same as best with ``select="residual"``); hypotheses: best first, then
+    the rest in residual order; evidence: per link, bounds (lo, hi) of its share of the
+    posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
+    threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
+    """
 
     detected: bool
     statistic: float
@@ -133,6 +149,8 @@ class Estimate:
     region: Region
     observability: dict[str, str]
     stats: dict[str, float] = field(default_factory=dict)
+    optimum: Hypothesis | None = None
+    evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
 def _observability(rank: int) -> str:
@@ -147,7 +165,9 @@ class SearchIndex:
     bodies (nb,) indices into ``model.bodies``; face_body (F,) index into ``bodies``;
     face_id (F,) face index within its body; tri (F, 3, 3), nrm (F, 3), dirs (F, m, 3) in the
     body frame; area (F,); face_link (F,) link name index per body; node arrays as
-    :class:`hierarchy.Tree` with global ids; roots (nb,) root node per body.
+    :class:`hierarchy.Tree` with global ids; roots (nb,) root node per body; per node also
+    diag (N,) bounding-box diagonal (m), node_cen (N, 3) area-weighted centroid (body frame),
+    node_area (N,) and node_rep (N,) a representative global face.
     """
 
     bodies: np.ndarray
@@ -166,6 +186,10 @@ class SearchIndex:
     ndirs: np.ndarray
     ndir: np.ndarray
     dropped_buried: dict[str, int]
+    diag: np.ndarray = None
+    node_cen: np.ndarray = None
+    node_area: np.ndarray = None
+    node_rep: np.ndarray = None
 
 
 def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
@@ -225,11 +249,25 @@ def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
         roots, start, end, depth, ndir = z, z, z, z, z
         child = np.zeros((0, 2), dtype=np.int64)
         corners, ndirs = np.zeros((0, 8, 3)), np.zeros((0, 8, 3))
+    # per-node area, centroid and size from prefix sums over the (contiguous) face ranges
+    cen = tri.mean(axis=1)
+    cs_a = np.concatenate([[0.0], np.cumsum(area)])
+    cs_c = np.vstack([np.zeros((1, 3)), np.cumsum(area[:, None] * cen, axis=0)])
+    cs_u = np.vstack([np.zeros((1, 3)), np.cumsum(cen, axis=0)])
+    node_area = cs_a[end] - cs_a[start]
+    cnt = np.maximum(end - start, 1)[:, None]
+    safe = np.where(node_area > 0, node_area, 1.0)[:, None]
+    node_cen = np.where(node_area[:, None] > 0, (cs_c[end] - cs_c[start]) / safe,
+                        (cs_u[end] - cs_u[start]) / cnt)
+    diag = np.linalg.norm(corners[:, 7] - corners[:, 0], axis=1) if len(corners) else \
+        np.zeros(0)
     return SearchIndex(
         bodies=np.array([k for k, _, _, _, _ in parts], dtype=np.int64), face_body=face_body,
         face_id=face_id, tri=tri, nrm=nrm, dirs=dirs, area=area, roots=roots, start=start,
         end=end, child=child, depth=depth, corners=corners, ndirs=ndirs, ndir=ndir,
-        dropped_buried=dropped)
+        dropped_buried=dropped, diag=np.ascontiguousarray(diag),
+        node_cen=np.ascontiguousarray(node_cen), node_area=node_area,
+        node_rep=((start + end) // 2).astype(np.int64))
 
 
 class Localizer:
@@ -239,10 +277,13 @@ class Localizer:
     per joint, or covariance); strategy: 'hierarchical' | 'brute-force' | 'particle';
     contact: override the contact model ('frictionless' | 'friction' | 'soft');
     false_alarm_rate: of the detector; confidence: coverage level of ``est.region``;
-    n_hypotheses: ranked alternatives returned; max_region: cap on region faces listed (the
-    hierarchical search stops enumerating there and reports the rest as unresolved);
-    hygiene: drop buried faces; leaf_size: faces per tree leaf; use_cache: disk cache for
-    trees and hygiene masks; particle: keyword options of :class:`particle.ParticleFilter`.
+    n_hypotheses: ranked alternatives returned; max_region: cap on region entries listed;
+    select: 'evidence' (the body with the largest posterior mass, then its best face) or
+    'residual' (the minimum-residual face); region_resolution (m): region cells this small
+    are not refined to faces; region_budget: NNLS solves the hierarchical search may spend
+    describing the region after the exact phase; hygiene: drop buried faces; leaf_size: faces
+    per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
+    options of :class:`particle.ParticleFilter`.
     """
 
     def __init__(
@@ -258,6 +299,9 @@ class Localizer:
         confidence: float = 0.95,
         n_hypotheses: int = 10,
         max_region: int = 200,
+        select: str = DEFAULT_SELECT,
+        region_resolution: float = 0.01,
+        region_budget: int = 400,
         hygiene: bool = True,
         leaf_size: int = 4,
         use_cache: bool = True,
@@ -266,18 +310,25 @@ class Localizer:
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        if select not in SELECTS:
+            raise ValueError(f"select must be one of {SELECTS}, got {select!r}")
         if not 0.0 < confidence < 1.0:
             raise ValueError(f"confidence must be in (0, 1), got {confidence}")
         if n_hypotheses < 1 or max_region < 1:
             raise ValueError("n_hypotheses and max_region must be >= 1")
         if not (np.isfinite(friction) and friction >= 0):
             raise ValueError(f"friction must be finite and >= 0, got {friction}")
+        if not (region_resolution >= 0 and region_budget >= 0):
+            raise ValueError("region_resolution and region_budget must be >= 0")
         kind = contact or ("frictionless" if friction == 0 else "friction")
         self.model = model
         self.contact = ContactModel(kind=kind, mu=friction if friction else 0.5, edges=cone_edges,
                                     torsion=torsion)
         self.kappa = float(torsion) if kind == "soft" else 0.0
         self.strategy = strategy
+        self.select = select
+        self.region_resolution = float(region_resolution)
+        self.region_budget = int(region_budget)
         n = model.n_joints
         self.L = noise_cholesky(noise_std, n)
         self.Linv = np.ascontiguousarray(np.linalg.inv(self.L))
@@ -308,9 +359,16 @@ class Localizer:
         self._rank = np.zeros(nb, dtype=np.int64)
         self.ncol = 3 * ix.dirs.shape[1] * (2 if self.kappa > 0 else 1)
         bnames = [model.bodies[k] for k in ix.bodies]
+        self._body_names = [b.name for b in bnames]
         self._link_names = np.array([b.links[b.face_link[f]] for b, f in
                                      ((bnames[bi], fi) for bi, fi in
                                       zip(ix.face_body, ix.face_id))], dtype=object)
+        # link names as small integers: per-link sums by bincount
+        self._links, self._face_link = np.unique(self._link_names.astype(str),
+                                                 return_inverse=True)
+        self._face_link = self._face_link.astype(np.int64).ravel()
+        self._obs_links = [(bi, lk) for bi, k in enumerate(ix.bodies)
+                           for lk in model.bodies[k].links]
         if strategy == "hierarchical":
             H = int(heap_budget)
             self._hk = np.zeros(H)
@@ -320,7 +378,11 @@ class Localizer:
             self._pool_r2 = np.zeros(H)
             self._pool_beta = np.zeros((H, self.ncol))
             self._emit = np.zeros(self.max_region + self.n_hypotheses + 2048, dtype=np.int64)
-            self._counters = np.zeros(5, dtype=np.int64)
+            self._cells = np.zeros(self.max_region + 1, dtype=np.int64)
+            self._cell_key = np.zeros(self.max_region + 1)
+            self._counters = np.zeros(8, dtype=np.int64)
+            self._node_link = self._face_link[ix.node_rep]
+            self._node_body = ix.face_body[ix.start]
         self.particle_filter = None
         if strategy == "particle":
             from touchloc.localize.particle import ParticleFilter
@@ -350,10 +412,14 @@ class Localizer:
 
     # ---- public ----------------------------------------------------------------------------
 
-    def localize(self, q: np.ndarray, tau: np.ndarray, force: bool = False) -> Estimate:
+    def localize(self, q: np.ndarray, tau: np.ndarray, force: bool = False,
+                 region: bool = True) -> Estimate:
         """Detect and localize from joint positions ``q`` (n,) and disturbance ``tau`` (n,) N·m.
 
-        With ``force`` the contact is localized even when the detector does not fire.
+        With ``force`` the contact is localized even when the detector does not fire. With
+        ``region=False`` (hot loops) no region is described: the hierarchical search stops
+        after its exact phase (with ``select="evidence"`` it still weighs the region, only
+        the listing is skipped) and ``est.region`` is empty.
         Raises ``ValueError`` for vectors of the wrong length or with non-finite entries.
         """
         t0 = time.perf_counter()
@@ -365,11 +431,12 @@ class Localizer:
         if not (detected or force):
             return self._empty(stat, t0)
         if self.strategy == "hierarchical":
-            est = self._hierarchical(stat)
+            est = self._hierarchical(stat, region)
         elif self.strategy == "brute-force":
-            est = self._brute_force(stat)
+            est = self._brute_force(stat, region)
         else:
             est = self.particle_filter.localize(q, tau, stat)
+            est.optimum = est.best
         est.detected = bool(detected)
         est.stats["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return est
@@ -388,6 +455,7 @@ class Localizer:
         tau = as_vector(tau, "tau", n)
         stat = self.prepare(q, tau)
         est = self.particle_filter.step(q, tau, stat)
+        est.optimum = est.best
         est.detected = bool(stat > self.detect_threshold)
         est.stats["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return est
@@ -403,45 +471,59 @@ class Localizer:
         # residuals this close to the best are exact ties (same wrench, other faces)
         return 1e-11 * max(stat, 1e-300) + 1e-15
 
-    def _brute_force(self, stat: float) -> Estimate:
+    def _brute_force(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         r2 = np.empty(len(ix.face_body))
         search.brute_force(*self._kernel_args(), r2)
         order = np.argsort(r2, kind="stable")
-        best = r2[order[0]]
-        n_tie = int(np.searchsorted(r2[order], best + self._band(stat), side="right"))
-        inside = order[: int(np.searchsorted(r2[order], self.region_threshold, side="right"))]
-        count = len(inside)
-        inside = inside[: self.max_region]
-        top = order[: max(self.n_hypotheses, n_tie)]
-        sel = np.unique(np.concatenate([top, inside]))
-        _, beta = self.solve_faces(sel)
-        pos = {int(g): i for i, g in enumerate(sel)}
-        conf = self._link_confidence(r2, np.arange(len(r2)), best)
+        rs = r2[order]
+        best = rs[0]
+        band = self._band(stat)
+        n_tie = int(np.searchsorted(rs, best + band, side="right"))
+        n_in = int(np.searchsorted(rs, self.region_threshold, side="right"))
+        inside = order[:n_in]
+        w = ix.area[inside] * np.exp(-0.5 * (rs[:n_in] - best))
+        lo = np.bincount(self._face_link[inside], w, minlength=len(self._links))
+        top = order[: max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES))]
+        sel = None
+        if self.select == "evidence":
+            bsel = self._evidence_body(lo, ix.face_body[order[0]])
+            if bsel != ix.face_body[order[0]]:
+                on = order[ix.face_body[order] == bsel]
+                if len(on):
+                    k = int(np.searchsorted(r2[on], r2[on[0]] + band, side="right"))
+                    sel = on[:min(k, MAX_TIES)]
+        listed = inside[: self.max_region] if region else inside[:0]
+        need = np.unique(np.concatenate([top, listed] + ([sel] if sel is not None else [])))
+        _, beta = self.solve_faces(need)
+        pos = np.searchsorted(need, top)
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
         unlisted: dict[str, np.ndarray] = {}
-        if count > len(inside):
-            rest = order[len(inside):count]
-            for bi in np.unique(ix.face_body[rest]):
-                name = self.model.bodies[ix.bodies[bi]].name
-                unlisted[name] = ix.face_id[rest[ix.face_body[rest] == bi]]
-        return self._finish(stat, top, r2[top], beta[[pos[int(g)] for g in top]], n_tie,
-                            inside, beta[[pos[int(g)] for g in inside]], count,
-                            count > len(inside), unlisted, conf, stats)
+        if region and n_in > len(listed):
+            unlisted = self._by_body(order[len(listed):n_in])
+        if region:
+            lp = np.searchsorted(need, listed)
+            reg = self._region(listed, beta[lp], np.zeros(0, dtype=np.int64), n_in, 0,
+                               n_in > len(listed), unlisted)
+        else:
+            reg = self._empty_region()
+        sel_args = None
+        if sel is not None:
+            sp = np.searchsorted(need, sel)
+            sel_args = (sel, r2[sel], beta[sp])
+        return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats)
 
-    def _hierarchical(self, stat: float) -> Estimate:
+    def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         c = self._counters
-        search.branch_and_bound(
-            self._Mr, self._t, self._perp2, self._rank, ix.roots, ix.start, ix.end, ix.child,
-            ix.depth, ix.corners, ix.ndirs, ix.ndir, ix.face_body, ix.tri, ix.dirs, ix.nrm,
-            self.kappa, self.n_hypotheses, self.region_threshold, self._band(stat),
-            self.max_region, self._hk, self._hd, self._hi, self._pool_face, self._pool_r2,
-            self._pool_beta, self._emit, c)
-        n_emit, size, expanded, solves, status = (int(v) for v in c)
+        want = region or self.select == "evidence"
+        band = self._band(stat)
+        thr = self.region_threshold
+        self._search(ix.roots, self.n_hypotheses, want, band)
+        n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
         if status == search.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
-            est = self._brute_force(stat)
+            est = self._brute_force(stat, region)
             est.stats["fallback"] = 1.0
             return est
         slots = self._emit[:n_emit]
@@ -449,75 +531,190 @@ class Localizer:
         r2 = self._pool_r2[slots]
         beta = self._pool_beta[slots]
         best = r2[0]
-        n_tie = int(np.searchsorted(r2, best + self._band(stat), side="right"))
-        n_in = int(np.searchsorted(r2, self.region_threshold, side="right"))
-        top = slice(0, max(self.n_hypotheses, n_tie))
-        unresolved: dict[str, np.ndarray] = {}
+        n_tie = int(np.searchsorted(r2, best + band, side="right"))
+        n_in = int(np.searchsorted(r2, thr, side="right"))
+        top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
+        cells = self._cells[:n_cells].copy()
+        ckey = self._cell_key[:n_cells].copy()
         truncated = status == search.TRUNCATED
-        if truncated:
+        # the frontier left in the heap: pending faces (exact) and nodes (bounded) under thr
+        pend_faces = np.zeros(0, dtype=np.int64)
+        pend_nodes = np.zeros(0, dtype=np.int64)
+        pf_r2 = pn_key = np.zeros(0)
+        if want and size:
             keys, items = self._hk[:size], self._hi[:size]
-            pend = items[keys <= self.region_threshold]
-            faces = [self._pool_face[-pend[pend < 0] - 1]]
-            for nd in pend[pend >= 0]:
-                faces.append(np.arange(ix.start[nd], ix.end[nd]))
-            gp = np.concatenate(faces)
-            for bi in np.unique(ix.face_body[gp]):
-                name = self.model.bodies[ix.bodies[bi]].name
-                unresolved[name] = ix.face_id[gp[ix.face_body[gp] == bi]]
-        conf = self._link_confidence(r2, g, best)
+            under = keys <= thr
+            it, kk = items[under], keys[under]
+            fsel = it < 0
+            pend_faces = self._pool_face[-it[fsel] - 1]
+            pf_r2 = kk[fsel]
+            pend_nodes, pn_key = it[~fsel], kk[~fsel]
+        nl = len(self._links)
+        wf = ix.area[g[:n_in]] * np.exp(-0.5 * (r2[:n_in] - best))
+        lo = np.bincount(self._face_link[g[:n_in]], wf, minlength=nl)
+        if len(pend_faces):
+            lo += np.bincount(self._face_link[pend_faces],
+                              ix.area[pend_faces] * np.exp(-0.5 * (pf_r2 - best)), minlength=nl)
+        nodes = np.concatenate([cells, pend_nodes])
+        hi = lo.copy()
+        if len(nodes):
+            wn = ix.node_area[nodes] * np.exp(-0.5 * (np.concatenate([ckey, pn_key]) - best))
+            hi += np.bincount(self._node_link[nodes], wn, minlength=nl)
         stats = {"nnls_solves": float(solves), "nodes_expanded": float(expanded),
-                 "faces": float(len(ix.face_body)), "emitted": float(n_emit)}
-        return self._finish(stat, g[top], r2[top], beta[top], n_tie, g[:n_in], beta[:n_in],
-                            n_in, truncated, unresolved, conf, stats)
+                 "faces": float(len(ix.face_body)), "emitted": float(n_emit),
+                 "cells": float(n_cells), "solves_exact": float(solves_exact)}
+        sel_args = None
+        if self.select == "evidence":
+            b0 = ix.face_body[g[0]]
+            bsel = self._evidence_body(hi, b0)
+            if bsel != b0:
+                sel_args = self._best_on_body(bsel, g, r2, beta, cells, ckey, band)
+                stats["nnls_solves"] += self._counters[3] if sel_args[3] else 0.0
+                sel_args = sel_args[:3]
+        if region:
+            n_list = min(n_in, max(self.max_region - n_cells, 0))
+            unres = [g[n_list:n_in], pend_faces] + [self._node_faces(nodes)]
+            possible = int((ix.end[nodes] - ix.start[nodes]).sum()) if len(nodes) else 0
+            reg = self._region(g[:n_list], beta[:n_list], cells, n_in + len(pend_faces),
+                               possible, truncated or n_list < n_in,
+                               self._by_body(np.concatenate(unres)))
+        else:
+            reg = self._empty_region()
+        return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
+                            stats)
+
+    def _search(self, roots, k_min, want_region, band):
+        ix = self.index
+        search.branch_and_bound(
+            self._Mr, self._t, self._perp2, self._rank, roots, ix.start, ix.end, ix.child,
+            ix.depth, ix.corners, ix.ndirs, ix.ndir, ix.diag, ix.face_body, ix.tri, ix.dirs,
+            ix.nrm, self.kappa, k_min, k_min + MAX_TIES, self.region_threshold, band,
+            want_region,
+            self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
+            self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
+            self._cell_key, self._counters)
+
+    def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
+        """Exact best faces (with ties) of body ``b``: from the faces already out when no
+        cell of ``b`` could hold a better one, else by a search of ``b``'s tree alone."""
+        ix = self.index
+        on = np.flatnonzero(ix.face_body[g] == b)
+        if len(on):
+            cb = ckey[self._node_body[cells] == b] if len(cells) else ckey
+            r0 = r2[on[0]]
+            if not len(cb) or cb.min() > r0 + band:
+                k = int(np.searchsorted(r2[on], r0 + band, side="right"))
+                sel = on[:min(k, MAX_TIES)]
+                return g[sel], r2[sel], beta[sel], False
+        self._search(ix.roots[b:b + 1], 1, False, band)
+        n_emit = int(self._counters[0])
+        if self._counters[4] == search.BUDGET or n_emit == 0:
+            # cannot happen with the exact phase's own buffers; keep the optimum instead
+            return None, None, None, False
+        slots = self._emit[:n_emit]
+        rs = self._pool_r2[slots]
+        k = int(np.searchsorted(rs, rs[0] + band, side="right"))
+        slots = slots[:min(k, MAX_TIES)]
+        return (self._pool_face[slots].copy(), self._pool_r2[slots].copy(),
+                self._pool_beta[slots].copy(), True)
+
+    def _evidence_body(self, mass_link: np.ndarray, default: int) -> int:
+        """Body index with the largest posterior mass (links of a body summed: fused links
+        feel the same joints, the torques cannot weigh them against each other)."""
+        ix = self.index
+        if mass_link.sum() <= 0:
+            return int(default)
+        lb = self._link_body
+        mb = np.bincount(lb, mass_link, minlength=len(ix.bodies))
+        return int(np.argmax(mb)) if mb.max() > mb[default] else int(default)
+
+    @property
+    def _link_body(self) -> np.ndarray:
+        lb = getattr(self, "_link_body_cache", None)
+        if lb is None:
+            lb = np.zeros(len(self._links), dtype=np.int64)
+            lb[self._face_link] = self.index.face_body
+            self._link_body_cache = lb
+        return lb
+
+    def _node_faces(self, nodes: np.ndarray) -> np.ndarray:
+        """Global faces (k,) under ``nodes`` (their ranges concatenated)."""
+        ix = self.index
+        if not len(nodes):
+            return np.zeros(0, dtype=np.int64)
+        s, e = ix.start[nodes], ix.end[nodes]
+        ln = e - s
+        off = np.repeat(s - np.concatenate([[0], np.cumsum(ln)[:-1]]), ln)
+        return off + np.arange(int(ln.sum()))
+
+    def _by_body(self, gs: np.ndarray) -> dict[str, np.ndarray]:
+        ix = self.index
+        out: dict[str, np.ndarray] = {}
+        if not len(gs):
+            return out
+        fb = ix.face_body[gs]
+        order = np.argsort(fb, kind="stable")
+        fb, gs = fb[order], gs[order]
+        cuts = np.flatnonzero(np.diff(fb)) + 1
+        for part_b, part in zip(np.split(fb, cuts), np.split(gs, cuts)):
+            out[self._body_names[part_b[0]]] = ix.face_id[part]
+        return out
 
     # ---- shared assembly -------------------------------------------------------------------
-
-    def _link_confidence(self, r2: np.ndarray, g: np.ndarray, best: float) -> dict[str, float]:
-        # area-weighted likelihood per link over the faces evaluated (all of them for brute
-        # force; for branch and bound the rest lie above the threshold, negligible weight)
-        w = np.exp(-0.5 * (r2 - best)) * self.index.area[g]
-        links = self._link_names[g]
-        total = w.sum()
-        out: dict[str, float] = {}
-        for lk in np.unique(links):
-            out[str(lk)] = float(w[links == lk].sum() / total) if total > 0 else 0.0
-        return out
 
     def points(self, g: np.ndarray, beta: np.ndarray):
         """World contact points, forces and normals (K, 3) each of global faces ``g`` (K,)
         with fitted coefficients ``beta`` (K, ncol), at the prepared configuration."""
         ix = self.index
+        g = np.ascontiguousarray(g, dtype=np.int64)
         out_p = np.zeros((len(g), 3))
         out_f = np.zeros((len(g), 3))
         out_n = np.zeros((len(g), 3))
-        fb = ix.face_body[g]
-        for bi in np.unique(fb):
-            sel = np.flatnonzero(fb == bi)
-            gs = g[sel]
-            T, N = ix.tri[gs], ix.nrm[gs]
-            G = point_generators(T, N, self.contact)
-            w = wrenches(G, beta[sel])
-            cw = corner_weights(beta[sel], 3)
-            p_B = contact_points(T, N, w, cw, self._rank[bi] >= 6)
-            R, t = self._X[bi, :3, :3], self._X[bi, :3, 3]
-            out_p[sel] = p_B @ R.T + t
-            out_f[sel] = w[:, :3] @ R.T
-            out_n[sel] = N @ R.T
+        if len(g):
+            search.face_points(ix.tri, ix.nrm, ix.dirs, self.kappa, ix.face_body, self._rank,
+                               self._X, g, np.ascontiguousarray(beta, dtype=float), out_p,
+                               out_f, out_n)
         return out_p, out_f, out_n
 
-    def _finish(self, stat, top, top_r2, top_beta, n_tie, reg, reg_beta, count, truncated,
-                unresolved, conf, stats) -> Estimate:
+    def _region(self, faces, beta, cells, count, possible, truncated, unresolved) -> Region:
         ix = self.index
-        top = np.asarray(top, dtype=np.int64)
-        p, f, nrm = self.points(top, top_beta)
-        pv = chi2.sf(top_r2, self.model.n_joints)
-        hyps = []
-        for i, g in enumerate(top):
-            body = self.model.bodies[ix.bodies[ix.face_body[g]]]
-            hyps.append(Hypothesis(
-                link=str(self._link_names[g]), body=body.name, face=int(ix.face_id[g]),
-                residual=float(top_r2[i]), point_world=p[i], normal_world=nrm[i],
-                force_world=f[i], p_value=float(pv[i])))
+        fp, _, _ = self.points(faces, beta)
+        if len(cells):
+            cb = self._node_body[cells]
+            X = self._X[cb]
+            cp = np.einsum("kij,kj->ki", X[:, :3, :3], ix.node_cen[cells]) + X[:, :3, 3]
+            rep = ix.node_rep[cells]
+            allg = np.concatenate([faces, rep])
+            pts = np.vstack([fp, cp])
+            sizes = np.concatenate([np.ones(len(faces), dtype=np.int64),
+                                    ix.end[cells] - ix.start[cells]])
+        else:
+            allg, pts = faces, fp
+            sizes = np.ones(len(faces), dtype=np.int64)
+        names = self._body_names
+        return Region(points=pts, links=self._link_names[allg].tolist(),
+                      faces=ix.face_id[allg], count=int(count), truncated=bool(truncated),
+                      threshold=self.region_threshold,
+                      bodies=[names[b] for b in ix.face_body[allg]], unresolved=unresolved,
+                      sizes=sizes, possible=int(possible))
+
+    def _empty_region(self) -> Region:
+        return Region(np.zeros((0, 3)), [], np.zeros(0, dtype=np.int64), 0, False,
+                      self.region_threshold, sizes=np.zeros(0, dtype=np.int64))
+
+    def _hyps(self, g, r2, beta) -> list[Hypothesis]:
+        ix = self.index
+        g = np.asarray(g, dtype=np.int64)
+        p, f, nrm = self.points(g, beta)
+        pv = chdtrc(self.model.n_joints, r2)
+        names = self._body_names
+        return [Hypothesis(link=str(self._link_names[gi]), body=names[ix.face_body[gi]],
+                           face=int(ix.face_id[gi]), residual=float(r2[i]), point_world=p[i],
+                           normal_world=nrm[i], force_world=f[i], p_value=float(pv[i]))
+                for i, gi in enumerate(g)]
+
+    @staticmethod
+    def _first_entry(hyps: list[Hypothesis], n_tie: int) -> list[Hypothesis]:
         if n_tie > 1:
             # exact ties: the same wrench explained by faces further along its line of
             # action; the contact is where the line enters the surface first (DESIGN §3)
@@ -529,24 +726,31 @@ class Localizer:
             near = np.flatnonzero(s <= s.min() + 1e-6)
             first = min(near, key=lambda i: (ties[i].residual, ties[i].body, ties[i].face))
             hyps.insert(0, hyps.pop(int(first)))
+        return hyps
+
+    def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
+                stats) -> Estimate:
+        hyps = self._first_entry(self._hyps(top, top_r2, top_beta), min(n_tie, len(top)))
+        optimum = hyps[0]
+        if sel is not None and sel[0] is not None:
+            cand = self._first_entry(self._hyps(*sel), len(sel[0]))
+            chosen = cand[0]
+            rest = [h for h in hyps if not (h.body == chosen.body and h.face == chosen.face)]
+            hyps = [chosen] + rest
         hyps = hyps[: self.n_hypotheses]
+        total = float(hi.sum())
+        evidence = {}
+        if total > 0:
+            for k in np.flatnonzero(hi > 0):
+                evidence[str(self._links[k])] = (float(lo[k] / total), float(hi[k] / total))
+        stats["evidence_scale"] = total
         for h in hyps:
-            h.confidence = conf.get(h.link, 0.0)
-        reg = np.asarray(reg, dtype=np.int64)
-        rp, _, _ = self.points(reg, reg_beta) if len(reg) else (np.zeros((0, 3)), None, None)
-        region = Region(
-            points=rp, links=[str(x) for x in self._link_names[reg]], faces=ix.face_id[reg],
-            count=int(count), truncated=bool(truncated), threshold=self.region_threshold,
-            bodies=[self.model.bodies[ix.bodies[b]].name for b in ix.face_body[reg]],
-            unresolved=unresolved)
-        obs = {}
-        for bi, k in enumerate(ix.bodies):
-            for lk in self.model.bodies[k].links:
-                obs[lk] = _observability(int(self._rank[bi]))
-        return Estimate(True, stat, self.detect_threshold, hyps[0], hyps, region, obs, stats)
+            h.confidence = evidence.get(h.link, (0.0, 0.0))[1]
+        rk = self._rank
+        obs = {lk: _observability(int(rk[bi])) for bi, lk in self._obs_links}
+        return Estimate(True, stat, self.detect_threshold, hyps[0], hyps, region, obs, stats,
+                        optimum=optimum, evidence=evidence)
 
     def _empty(self, stat: float, t0: float) -> Estimate:
-        empty = Region(np.zeros((0, 3)), [], np.zeros(0, dtype=np.int64), 0, False,
-                       self.region_threshold)
-        return Estimate(False, stat, self.detect_threshold, None, [], empty, {},
+        return Estimate(False, stat, self.detect_threshold, None, [], self._empty_region(), {},
                         {"time_ms": 1e3 * (time.perf_counter() - t0)})

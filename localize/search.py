@@ -10,8 +10,9 @@ searches over the faces of all bodies at once:
 - :func:`branch_and_bound`: best-first on the certified lower bound of each tree node (its
   NNLS residual over the node's bounding cone, DESIGN §3). Faces enter the heap keyed by
   their exact residual, so they leave it in exact residual order: the first face popped is
-  the brute-force optimum, the first k are the k best, and every face popped with residual
-  under the threshold is in the region.
+  the brute-force optimum and the first k are the k best (the exact phase). The region is
+  described afterwards at a spatial resolution: nodes under the threshold that are small
+  enough become one region cell each instead of being refined to their faces.
 
 Faces are addressed globally: all bodies' faces concatenated, each body's in its tree order.
 """
@@ -282,18 +283,43 @@ def _pop(hk, hd, hi, size):
 
 
 @njit(cache=True)
-def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corners, ndirs,
-                     ndir, face_body, tri, dirs, nrm, kappa, k_min, region_thr, band_rel,
-                     max_region, hk, hd, hi, pool_face, pool_r2, pool_beta, emit, counters):
-    """Best-first branch and bound over the global node and face arrays.
+def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, An, x, norms, res, w, pas,
+              blk, idx, Lm, y, z):
+    r = rank[b]
+    if r == 0:
+        return perp2[b]
+    Ab = An[:, :r]
+    nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, Ab)
+    return nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z) + perp2[b]
 
-    roots (nb,) root node per body; start/end (N,) global face ranges; child (N, 2) global
-    node ids; hk/hd/hi heap scratch (keys, depths, items; capacity = heap budget);
-    pool_face/pool_r2/pool_beta (P,), (P,), (P, ncol): every face evaluated; emit (E,) pool
-    slots of faces popped, in exact residual order. Stops when ``k_min`` faces are out and the
-    next key exceeds both ``region_thr`` and best + ``band_rel`` (COMPLETE), or when
-    ``max_region`` faces under the threshold are out (TRUNCATED), or a buffer fills (BUDGET).
-    counters[0..4] ← emitted, heap size left, nodes expanded, NNLS solves, status.
+
+@njit(cache=True)
+def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corners, ndirs,
+                     ndir, diag, face_body, tri, dirs, nrm, kappa, k_min, tie_cap, region_thr,
+                     band_rel, want_region, region_res, max_region, region_solves, hk, hd, hi,
+                     pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters):
+    """Best-first branch and bound over the global node and face arrays, in two phases.
+
+    roots (k,) root nodes to search (any subset of bodies); start/end (N,) global face ranges;
+    child (N, 2) global node ids; diag (N,) bounding-box diagonals (m); hk/hd/hi heap scratch
+    (keys, depths, items; capacity = heap budget); pool_face/pool_r2/pool_beta (P,), (P,),
+    (P, ncol): every face evaluated; emit (E,) pool slots of faces popped.
+
+    Exact phase: pop until ``k_min`` faces are out and the next key exceeds best +
+    ``band_rel`` (or ``tie_cap`` faces are out: families of exact ties on links with few
+    joints can hold thousands of faces; the rest of the tie is left to the region). Faces
+    enter the heap keyed by their exact residual and nodes by a certified lower bound, so
+    these faces are the brute-force top k in exact order, ties included.
+    Without ``want_region`` the search stops there (COMPLETE).
+
+    Region phase: keep popping while keys are under ``region_thr``; a node whose diagonal is
+    ≤ ``region_res`` is not refined but recorded as one region cell (cells (C,) node ids,
+    cell_key (C,) their bounds: every face in it *may* fit); faces popped are certified
+    region members. COMPLETE once the next key exceeds the threshold; TRUNCATED when
+    ``max_region`` entries (faces + cells) are out or ``region_solves`` more NNLS solves have
+    been spent (the heap then holds the rest, unresolved); BUDGET when a buffer fills.
+    counters[0..7] ← emitted, heap size left, nodes expanded, NNLS solves, status, cells,
+    certified region faces emitted, solves of the exact phase.
     """
     m = dirs.shape[1]
     soft = kappa > 0.0
@@ -304,34 +330,40 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     H = hk.shape[0]
     P = pool_r2.shape[0]
     E = emit.shape[0]
+    C = cells.shape[0]
     size = 0
     n_pool = 0
     n_emit = 0
     n_region = 0
+    n_cells = 0
     expanded = 0
     solves = 0
+    solves_exact = -1
+    solve_cap = 1 << 62
+    exact_done = False
     status = COMPLETE
     best = np.inf
-    for b in range(roots.shape[0]):
-        nd = roots[b]
-        r = rank[b]
-        if r == 0:
-            key = perp2[b]
-        else:
-            Ab = An[:, :r]
-            nc = _node_cols(Mr[b], r, corners[nd], ndirs[nd], ndir[nd], soft, Ab)
-            key = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
-                               z) + perp2[b]
+    for i in range(roots.shape[0]):
+        nd = roots[i]
+        b = face_body[start[nd]]
+        key = _node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft, An, x,
+                        norms, res, w, pas, blk, idx, Lm, y, z)
+        if rank[b] > 0:
             solves += 1
         size = _push(hk, hd, hi, size, key, depth[nd], nd)
     while size > 0:
         key = hk[0]
         item = hi[0]
-        if n_emit >= k_min and key > region_thr and key > best + band_rel:
-            break
-        if n_emit >= k_min and n_region >= max_region and key > best + band_rel:
-            status = TRUNCATED
-            break
+        if n_emit >= k_min and (exact_done or key > best + band_rel or n_emit >= tie_cap):
+            if not exact_done:
+                exact_done = True
+                solves_exact = solves
+                solve_cap = solves + region_solves
+            if not want_region or key > region_thr:
+                break
+            if n_region + n_cells >= max_region or solves >= solve_cap:
+                status = TRUNCATED
+                break
         size = _pop(hk, hd, hi, size)
         if item < 0:
             slot = -item - 1
@@ -348,6 +380,16 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                 n_region += 1
             continue
         nd = item
+        if exact_done and diag[nd] <= region_res:
+            # a small cell under the threshold: one region entry, not refined further
+            if n_cells >= C:
+                size = _push(hk, hd, hi, size, key, depth[nd], nd)
+                status = TRUNCATED
+                break
+            cells[n_cells] = nd
+            cell_key[n_cells] = key
+            n_cells += 1
+            continue
         # body of a node: that of its first face
         b = face_body[start[nd]]
         r = rank[b]
@@ -378,13 +420,9 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                 break
             for c in range(2):
                 ch = child[nd, c]
-                if r == 0:
-                    val = perp2[b]
-                else:
-                    Ab = An[:, :r]
-                    nc = _node_cols(Mr[b], r, corners[ch], ndirs[ch], ndir[ch], soft, Ab)
-                    val = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm,
-                                       y, z) + perp2[b]
+                val = _node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch], ndir[ch], soft,
+                                An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+                if r > 0:
                     solves += 1
                 # a child's bound can only tighten its parent's: keep the larger (rounding)
                 if val < key:
@@ -395,6 +433,81 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     counters[2] = expanded
     counters[3] = solves
     counters[4] = status
+    counters[5] = n_cells
+    counters[6] = n_region
+    counters[7] = solves if solves_exact < 0 else solves_exact
+
+
+@njit(cache=True)
+def face_points(tri, nrm, dirs, kappa, face_body, rank, X, gs, beta, out_p, out_f, out_n):
+    """World contact points, forces and normals (K, 3) of global faces ``gs`` (K,) with NNLS
+    coefficients ``beta`` (K, ncol), bodies posed by X (nb, 4, 4): the fitted wrench's line
+    of action met with the face plane where the body's map has rank 6, else the
+    corner-weighted centre of pressure (as :func:`solver.contact_points`)."""
+    m = dirs.shape[1]
+    soft = kappa > 0.0
+    f = np.zeros(3)
+    mo = np.zeros(3)
+    cw = np.zeros(3)
+    p = np.zeros(3)
+    for k in range(gs.shape[0]):
+        g = gs[k]
+        b = face_body[g]
+        n0, n1, n2 = nrm[g, 0], nrm[g, 1], nrm[g, 2]
+        for a in range(3):
+            f[a] = 0.0
+            mo[a] = 0.0
+            cw[a] = 0.0
+        col = 0
+        for j in range(3):
+            vx, vy, vz = tri[g, j, 0], tri[g, j, 1], tri[g, j, 2]
+            for e in range(m):
+                dx, dy, dz = dirs[g, e, 0], dirs[g, e, 1], dirs[g, e, 2]
+                mx = vy * dz - vz * dy
+                my = vz * dx - vx * dz
+                mz = vx * dy - vy * dx
+                for sg in range(2 if soft else 1):
+                    s = 0.0
+                    if soft:
+                        s = kappa if sg == 0 else -kappa
+                    bb = beta[k, col]
+                    f[0] += bb * dx
+                    f[1] += bb * dy
+                    f[2] += bb * dz
+                    mo[0] += bb * (mx + s * n0)
+                    mo[1] += bb * (my + s * n1)
+                    mo[2] += bb * (mz + s * n2)
+                    cw[j] += bb
+                    col += 1
+        sw = cw[0] + cw[1] + cw[2]
+        for a in range(3):
+            if sw > 0:
+                p[a] = (cw[0] * tri[g, 0, a] + cw[1] * tri[g, 1, a] + cw[2] * tri[g, 2, a]) / sw
+            else:
+                p[a] = (tri[g, 0, a] + tri[g, 1, a] + tri[g, 2, a]) / 3.0
+        if rank[b] >= 6:
+            ff = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
+            nf = n0 * f[0] + n1 * f[1] + n2 * f[2]
+            if ff > 0 and abs(nf) > 1e-12 * np.sqrt(max(ff, 1e-300)):
+                p0x = (f[1] * mo[2] - f[2] * mo[1]) / ff
+                p0y = (f[2] * mo[0] - f[0] * mo[2]) / ff
+                p0z = (f[0] * mo[1] - f[1] * mo[0]) / ff
+                sl = (n0 * (tri[g, 0, 0] - p0x) + n1 * (tri[g, 0, 1] - p0y)
+                      + n2 * (tri[g, 0, 2] - p0z)) / nf
+                p[0] = p0x + sl * f[0]
+                p[1] = p0y + sl * f[1]
+                p[2] = p0z + sl * f[2]
+        for a in range(3):
+            sp = X[b, a, 3]
+            sf = 0.0
+            sn = 0.0
+            for c in range(3):
+                sp += X[b, a, c] * p[c]
+                sf += X[b, a, c] * f[c]
+                sn += X[b, a, c] * nrm[g, c]
+            out_p[k, a] = sp
+            out_f[k, a] = sf
+            out_n[k, a] = sn
 
 
 @njit(cache=True)

@@ -17,7 +17,14 @@ def model():
 
 @pytest.fixture(scope="module")
 def locs(model):
-    return {s: Localizer(model, strategy=s) for s in ("hierarchical", "brute-force")}
+    return {s: Localizer(model, strategy=s, select="residual")
+            for s in ("hierarchical", "brute-force")}
+
+
+@pytest.fixture(scope="module")
+def evidence_locs(model):
+    return {s: Localizer(model, strategy=s, select="evidence")
+            for s in ("hierarchical", "brute-force")}
 
 
 def test_fast_kinematics_match(model):
@@ -49,9 +56,39 @@ def test_hierarchical_equals_brute_force(model, locs):
         rh = [h.residual for h in eh.hypotheses]
         rb = [h.residual for h in eb.hypotheses]
         np.testing.assert_allclose(rh, rb, rtol=1e-9, atol=1e-12)
-        # region: same count unless capped
+        # region: brute force's count lies between the certified and the possible faces
         if not eb.region.truncated:
-            assert eh.region.count == eb.region.count
+            assert eh.region.count <= eb.region.count <= eh.region.count + eh.region.possible
+        # region=False: the exact phase alone, same optimum
+        ef = H.localize(c["q"], tau, force=True, region=False)
+        assert ef.best.residual == eh.best.residual and len(ef.region.points) == 0
+
+
+def test_evidence_bounds_and_selection(model, evidence_locs):
+    H, B = evidence_locs["hierarchical"], evidence_locs["brute-force"]
+    rng = np.random.default_rng(8)
+    same = 0
+    cs = sample_contacts(B, 25, rng)
+    for c in cs:
+        k = int(B.index.bodies[c["bi"]])
+        tau = truth_tau(model, c, k)[0] + rng.normal(scale=0.05, size=model.n_joints)
+        eh = H.localize(c["q"], tau, force=True)
+        eb = B.localize(c["q"], tau, force=True)
+        # the optimum is still exact, whatever link the evidence picks
+        assert abs(eh.optimum.residual - eb.optimum.residual) <= 1e-9 * max(1.0,
+                                                                           eb.optimum.residual)
+        assert eh.best.residual >= eh.optimum.residual - 1e-12
+        # brute force's exact mass per link lies inside the hierarchical search's bounds
+        sh, sb = eh.stats["evidence_scale"], eb.stats["evidence_scale"]
+        for lk, (lo, _hi) in eb.evidence.items():
+            hlo, hhi = eh.evidence.get(lk, (0.0, 0.0))
+            assert hlo * sh <= lo * sb * (1 + 1e-6) + 1e-300
+            assert lo * sb <= hhi * sh * (1 + 1e-6) + 1e-300
+        # the chosen face is the best on its body
+        on = [h.residual for h in eb.hypotheses if h.body == eb.best.body]
+        assert eb.best.residual <= min(on) + 1e-9
+        same += eh.best.body == eb.best.body
+    assert same >= 15
 
 
 def test_region_covers_truth_and_locates(model, locs):
