@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
         policy = make_baseline("retreat_localized", u.robot_info)
         policy.reset(info)
         done, steps, ret = False, 0, 0.0
-        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.clear], "force": [tc.get("force", 0.0)],
+        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.clear],
+                 "force": [tc.get("force", 0.0)],
                  "goal": [float(np.linalg.norm(u.arm.q - sc.q_goal))]}
         while not done:
             obs, r, term, trunc, info = env.step(policy.act(obs))
@@ -72,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
             f"damage: {info['damage']}" if info["damage"] else "time limit")
         print(f"outcome: {outcome} after {steps} steps ({steps * u.robot_info.control_dt:.2f} s);"
               f" separated after {info['time_to_separation']:.3f} s, re-contacts "
-              f"{info['recontacts']}, peak force while recovering {info['peak_force']:.1f} N, return {ret:.1f}")
+              f"{info['recontacts']}, peak force while recovering {info['peak_force']:.1f} N, "
+              f"return {ret:.1f}")
         if shots is not None:
             _figure(args.out, shots, trace, env, est, tc, outcome)
             print(f"picture: {args.out}")
