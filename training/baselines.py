@@ -21,9 +21,50 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
+from numba import njit
 
 from touchloc.envs.recovery import RobotInfo, robot_model
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
+from touchloc.localize.search import body_maps
+
+
+@njit(cache=True)
+def _configs_clear(Q, chain, roots, points, centres, radii2, stop_at_first):
+    """For configurations Q (C, n): does every control point ``points`` (nb, 3, P) (body
+    frames) clear every ball (centres (m, 3) m, squared radii (m,) m²)? Returns (C,) bool;
+    with ``stop_at_first`` it stops at the first blocked configuration (the rest False)."""
+    X_PJ, joint_type, axis_J, q_index, parent, child_of_joint, ancestors = chain
+    nb, _, P = points.shape
+    X = np.empty((nb, 4, 4))
+    A = np.empty((nb, Q.shape[1], 6))
+    out = np.zeros(Q.shape[0], dtype=np.bool_)
+    for c in range(Q.shape[0]):
+        body_maps(Q[c], X_PJ, joint_type, axis_J, q_index, parent, child_of_joint, ancestors,
+                  roots, X, A)
+        ok = True
+        for b in range(nb):
+            for p in range(P):
+                w0 = X[b, 0, 3] + X[b, 0, 0] * points[b, 0, p] + X[b, 0, 1] * points[b, 1, p] \
+                    + X[b, 0, 2] * points[b, 2, p]
+                w1 = X[b, 1, 3] + X[b, 1, 0] * points[b, 0, p] + X[b, 1, 1] * points[b, 1, p] \
+                    + X[b, 1, 2] * points[b, 2, p]
+                w2 = X[b, 2, 3] + X[b, 2, 0] * points[b, 0, p] + X[b, 2, 1] * points[b, 1, p] \
+                    + X[b, 2, 2] * points[b, 2, p]
+                for m in range(centres.shape[0]):
+                    d0 = w0 - centres[m, 0]
+                    d1 = w1 - centres[m, 1]
+                    d2 = w2 - centres[m, 2]
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= radii2[m]:
+                        ok = False
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        out[c] = ok
+        if stop_at_first and not ok:
+            break
+    return out
 
 
 class Policy(Protocol):
@@ -131,7 +172,18 @@ class RetreatLocalized(Baseline):
         for b in self.model.bodies:
             v = np.unique(b.triangles.reshape(-1, 3).round(6), axis=0)
             pts.append(v[rng.choice(len(v), points_per_body, replace=len(v) < points_per_body)])
-        self.points_T = np.stack(pts).transpose(0, 2, 1)  # (B, 3, P) body frame
+        self.points_T = np.ascontiguousarray(np.stack(pts).transpose(0, 2, 1))  # (B, 3, P)
+        ch = self.chain
+        self._chain_arrays = (
+            np.ascontiguousarray(ch.X_PJ, dtype=float),
+            np.ascontiguousarray(ch.joint_type, dtype=np.int64),
+            np.ascontiguousarray(ch.axis_J, dtype=float),
+            np.ascontiguousarray(ch.q_index, dtype=np.int64),
+            np.ascontiguousarray(ch.parent, dtype=np.int64),
+            np.ascontiguousarray(ch.child_of_joint, dtype=np.int64),
+            np.ascontiguousarray(ch.ancestors, dtype=np.bool_),
+        )
+        self._roots_arr = np.asarray(self.roots, dtype=np.int64)
         self.body_links = [self.chain.link_index(b.name) for b in self.model.bodies]
         super().__init__(robot)
 
@@ -151,21 +203,24 @@ class RetreatLocalized(Baseline):
         W = X[:, :, :3, :3] @ self.points_T + X[:, :, :3, 3:]  # (C, B, 3, P)
         return W.transpose(0, 1, 3, 2).reshape(len(Q), -1, 3)
 
+    def _clear(self, Q: np.ndarray, shrink: float, stop_at_first: bool) -> np.ndarray:
+        centres = np.array([c for c, _ in self.balls], float).reshape(-1, 3)
+        radii2 = np.array([(shrink * r + self.margin) ** 2 for _, r in self.balls], float)
+        return _configs_clear(np.ascontiguousarray(Q, dtype=float), self._chain_arrays,
+                              self._roots_arr, self.points_T, centres, radii2, stop_at_first)
+
     def _free(self, Q: np.ndarray, shrink: float = 1.0) -> np.ndarray:
         """(C,) bool: every control point clears every ball by the margin."""
         if not self.balls:
             return np.ones(len(Q), bool)
-        P = self._world_points(Q)
-        ok = np.ones(len(Q), bool)
-        for c, r in self.balls:
-            d = np.linalg.norm(P - c, axis=2).min(axis=1)
-            ok &= d > shrink * r + self.margin
-        return ok
+        return self._clear(Q, shrink, stop_at_first=False)
 
     def _segment_free(self, a: np.ndarray, b: np.ndarray, shrink: float) -> bool:
+        if not self.balls:
+            return True
         k = max(2, int(np.ceil(np.abs(b - a).max() / 0.04)))
         Q = a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a)
-        return bool(self._free(Q, shrink).all())
+        return bool(self._clear(Q, shrink, stop_at_first=True).all())
 
     def _plan(self, q: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         """Waypoints from q to goal clearing the balls: straight, else one or two via points
@@ -185,9 +240,8 @@ class RetreatLocalized(Baseline):
                 for v in V[:24]:
                     if self._segment_free(q, v, shrink) and self._segment_free(v, goal, shrink):
                         return [v, goal]
-                free_v = np.ones(len(V), bool)
                 # two via points: first retreat-side, then around
-                for v in V[free_v][:16]:
+                for v in V[:16]:
                     if not self._segment_free(q, v, shrink):
                         continue
                     W = np.clip(v + 0.5 * (goal - v) + self.rng.normal(0.0, sigma, (16, len(q))),
