@@ -98,15 +98,16 @@ def shape_mesh(shape: Shape) -> trimesh.Trimesh:
     raise TypeError(f"not a shape: {shape!r}")
 
 
-def _fcl_geometry(shape: Shape, mesh: trimesh.Trimesh) -> fcl.CollisionGeometry:
-    # Exact primitives where fcl has them; a BVH of the triangles otherwise.
+def fcl_geometry(shape: Shape, mesh: trimesh.Trimesh | None = None) -> fcl.CollisionGeometry:
+    """python-fcl geometry of ``shape``: exact primitives where fcl has them, else a BVH of
+    its triangles (``mesh``, default ``shape_mesh(shape)``)."""
     if isinstance(shape, Box):
         return fcl.Box(*(2.0 * np.asarray(shape.half_extents, float)))
     if isinstance(shape, Sphere):
         return fcl.Sphere(shape.radius)
     if isinstance(shape, Cylinder):
         return fcl.Cylinder(shape.radius, shape.length)
-    return _bvh(mesh)
+    return _bvh(shape_mesh(shape) if mesh is None else mesh)
 
 
 def _bvh(mesh: trimesh.Trimesh) -> fcl.BVHModel:
@@ -201,7 +202,7 @@ def clearance(
     R_WO = np.eye(3) if R_WO is None else np.asarray(R_WO, float)
     p_WO = np.asarray(p_WO, float)
     obs_mesh = shape_mesh(shape)
-    obs = fcl.CollisionObject(_fcl_geometry(shape, obs_mesh), fcl.Transform(R_WO, p_WO))
+    obs = fcl.CollisionObject(fcl_geometry(shape, obs_mesh), fcl.Transform(R_WO, p_WO))
     obs_W = obs_mesh.copy()
     obs_W.apply_transform(_pose(p_WO, R_WO))
     best: Clearance | None = None

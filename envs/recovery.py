@@ -64,7 +64,7 @@ from gymnasium import spaces
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
 from touchloc.envs.observer import MomentumObserver, TorqueSensor
-from touchloc.envs.obstacles import spawn
+from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
 from touchloc.envs.sim import Simulator
 from touchloc.envs.task import (
@@ -72,7 +72,6 @@ from touchloc.envs.task import (
     ArmGeometry,
     RecoveryTask,
     Scenario,
-    fcl_geometry,
     support_radius,
 )
 from touchloc.localize import Localizer, RobotModel

@@ -30,7 +30,7 @@ import fcl
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, link_surfaces
+from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, link_surfaces
 from touchloc.envs.scenarios import smoothstep
 from touchloc.localize.kinematics import forward_kinematics
 from touchloc.localize.urdf import Chain
@@ -127,16 +127,6 @@ class Scenario:
         d = self.q_goal - self.q_start
         ds = 6.0 * s * (1.0 - s) / T  # d smoothstep / dt
         return self.q_start + smoothstep(s) * d, ds * d
-
-
-def fcl_geometry(shape: Shape) -> fcl.CollisionGeometry:
-    if isinstance(shape, Box):
-        return fcl.Box(*(2.0 * np.asarray(shape.half_extents, float)))
-    if isinstance(shape, Sphere):
-        return fcl.Sphere(shape.radius)
-    if isinstance(shape, Cylinder):
-        return fcl.Cylinder(shape.radius, shape.length)
-    raise TypeError(f"unsupported obstacle shape {shape!r}")
 
 
 def support(shape: Shape, R_WO: np.ndarray, d_W: np.ndarray) -> float:
