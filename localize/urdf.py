@@ -53,6 +53,19 @@ class Chain:
     def n_links(self) -> int:
         return len(self.link_names)
 
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays compiled kinematics take, contiguous and typed: (X_PJ, joint_type,
+        axis_J, q_index, parent, child_of_joint, ancestors)."""
+        return (
+            np.ascontiguousarray(self.X_PJ, dtype=float),
+            np.ascontiguousarray(self.joint_type, dtype=np.int64),
+            np.ascontiguousarray(self.axis_J, dtype=float),
+            np.ascontiguousarray(self.q_index, dtype=np.int64),
+            np.ascontiguousarray(self.parent, dtype=np.int64),
+            np.ascontiguousarray(self.child_of_joint, dtype=np.int64),
+            np.ascontiguousarray(self.ancestors, dtype=np.bool_),
+        )
+
     def link_index(self, name: str) -> int:
         """Index of link ``name``; ``ValueError`` listing the links when unknown."""
         try:

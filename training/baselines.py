@@ -173,16 +173,7 @@ class RetreatLocalized(Baseline):
             v = np.unique(b.triangles.reshape(-1, 3).round(6), axis=0)
             pts.append(v[rng.choice(len(v), points_per_body, replace=len(v) < points_per_body)])
         self.points_T = np.ascontiguousarray(np.stack(pts).transpose(0, 2, 1))  # (B, 3, P)
-        ch = self.chain
-        self._chain_arrays = (
-            np.ascontiguousarray(ch.X_PJ, dtype=float),
-            np.ascontiguousarray(ch.joint_type, dtype=np.int64),
-            np.ascontiguousarray(ch.axis_J, dtype=float),
-            np.ascontiguousarray(ch.q_index, dtype=np.int64),
-            np.ascontiguousarray(ch.parent, dtype=np.int64),
-            np.ascontiguousarray(ch.child_of_joint, dtype=np.int64),
-            np.ascontiguousarray(ch.ancestors, dtype=np.bool_),
-        )
+        self._chain_arrays = self.chain.arrays()
         self._roots_arr = np.asarray(self.roots, dtype=np.int64)
         self.body_links = [self.chain.link_index(b.name) for b in self.model.bodies]
         super().__init__(robot)
