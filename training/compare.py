@@ -109,8 +109,7 @@ def evaluate_episodes(
         res = evaluate(env_id, agent, 1, seed + i, progress=False, **env_kwargs)
         for key, value in _episode_values(res).items():
             per[key].append(value)
-    summary = {"episodes": int(episodes)}
-    return summary, per
+    return {"episodes": int(episodes)}, per
 
 
 def _obs_shape(env_id: str, localization: str) -> tuple[int, ...]:
@@ -148,6 +147,22 @@ def agents(
     return out
 
 
+# baselines that never read the contact fields: one evaluation serves every localization mode
+BLIND = ("stop", "reverse", "safe_position")
+
+
+def _cache_key(kind: str, name: str, agent: Any, loc: str, episodes: int, seed: int) -> str:
+    if kind == "policy":
+        st = agent.path.stat()
+        ident = f"{agent.path.resolve()}:{st.st_size}:{int(st.st_mtime)}"
+    else:
+        from touchloc.training.baselines import BASELINES
+
+        ident = BASELINES[name].__name__  # retreat_localized and retreat_oracle share a class
+        loc = "*" if name in BLIND else loc
+    return f"{kind}|{ident}|{loc}|{episodes}|{seed}"
+
+
 def compare(
     env_id: str,
     episodes: int = 100,
@@ -156,8 +171,16 @@ def compare(
     policies: Sequence[str] | None = None,
     localizations: Sequence[str] = LOCALIZATIONS,
     progress: bool = True,
+    cache: str | Path | None = None,
 ) -> list[dict[str, Any]]:
-    """Evaluate every agent under every localization; one summarized row each."""
+    """Evaluate every agent under every localization; one summarized row each.
+
+    ``cache``: a JSON file of per-episode results keyed by agent, mode, episodes and seed, so a
+    re-run only evaluates what is new (a retrained policy file counts as new).
+    """
+    store: dict[str, dict[str, list]] = {}
+    if cache is not None and Path(cache).is_file():
+        store = json.loads(Path(cache).read_text())
     rows = []
     shapes = {loc: _obs_shape(env_id, loc) for loc in localizations}
     todo = [(a, loc) for a in agents(env_id, baselines, policies) for loc in localizations]
@@ -168,12 +191,16 @@ def compare(
                 print(f"compare: {name} cannot see localization={loc} "
                       f"(obs {shapes[loc]} vs {want})", file=sys.stderr)
                 continue
-        summary, per = evaluate_episodes(env_id, agent, episodes, seed, progress,
-                                         f"{name} localization={loc}", localization=loc)
+        key = _cache_key(kind, name, agent, loc, episodes, seed)
+        if key not in store:
+            _, store[key] = evaluate_episodes(env_id, agent, episodes, seed, progress,
+                                              f"{name} localization={loc}", localization=loc)
+            if cache is not None:
+                Path(cache).write_text(json.dumps(store))
         trained = agent.env_kwargs.get("localization", "estimate") if kind == "policy" else ""
         row = {"agent": name, "kind": kind, "trained_with": trained, "localization": loc,
-               "episodes": summary["episodes"]}
-        row.update(summarize(per))
+               "episodes": int(episodes)}
+        row.update(summarize(store[key]))
         rows.append(row)
     return rows
 
@@ -261,6 +288,33 @@ def plot(rows: list[dict[str, Any]], env_id: str, path: str | Path) -> Path:
     return path
 
 
+def plot_curves(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
+    """Eval return and success vs steps of several runs in one figure (the ablation's view)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    title = ""
+    for i, run in enumerate(run_dirs):
+        m = json.loads((Path(run) / "metrics.json").read_text())
+        label = f"{(m.get('env_kwargs') or {}).get('localization', 'estimate')} s{m['seed']}"
+        title = f"{m['env']} {m['algo'].upper()}"
+        ax.plot(m.get("eval_timesteps", []), m.get("eval_mean_reward", []), "o-",
+                color=f"C{i}", label=label)
+        ax2.plot(m.get("eval_timesteps", []), m.get("eval_success_rate", []), "o-",
+                 color=f"C{i}", label=label)
+    ax.set(xlabel="timesteps", ylabel="eval episode return")
+    ax2.set(xlabel="timesteps", ylabel="eval success rate", ylim=(-0.02, 1.02))
+    ax.legend(fontsize=8)
+    fig.suptitle(f"{title}: localization ablation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``touchloc compare``."""
     parser.add_argument("--env", required=True)
@@ -273,6 +327,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--baselines", default=None, help="comma list (default: all)")
     parser.add_argument("--localizations", default=",".join(LOCALIZATIONS))
     parser.add_argument("--out", default="compare", help="output directory")
+    parser.add_argument(
+        "--curves", nargs="+", default=None, metavar="RUN_DIR",
+        help="also plot these training runs' eval curves into curves-<Env>.png",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -286,15 +344,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"touchloc compare: unknown localization(s) {bad}; choose from {LOCALIZATIONS}",
               file=sys.stderr)
         return 2
-    rows = compare(args.env, args.episodes, args.seed, baselines, args.policy, locs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     stem = out / f"compare-{env_short_name(args.env)}"
+    rows = compare(args.env, args.episodes, args.seed, baselines, args.policy, locs,
+                   cache=stem.with_suffix(".cache.json"))
     md = markdown(rows, args.env, args.episodes, args.seed)
     stem.with_suffix(".md").write_text(md)
     stem.with_suffix(".csv").write_text(to_csv(rows))
     stem.with_suffix(".json").write_text(json.dumps(rows, indent=1, default=float))
     plot(rows, args.env, stem.with_suffix(".png"))
+    if args.curves:
+        plot_curves(args.curves, out / f"curves-{env_short_name(args.env)}.png")
     print(md)
     print(f"wrote {stem}.md, .csv, .json, .png")
     return 0

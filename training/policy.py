@@ -145,3 +145,27 @@ def _guess_algo(path: Path) -> str:
 def load_policy(spec: str | Path, deterministic: bool = True) -> SB3Policy:
     """Load a trained policy (see :func:`resolve_policy` for what ``spec`` may be)."""
     return SB3Policy(spec, deterministic=deterministic)
+
+
+SHIPPED_FILES = ("config.yaml", "metrics.json", "learning_curve.png")
+
+
+def export_policy(run_dir: str | Path, dest: str | Path, best: bool = False) -> Path:
+    """Copy what acting needs (model, statistics, config, metrics, curve) out of a run directory.
+
+    ``best=True`` ships ``best_model.zip`` with the statistics saved alongside it. The model
+    keeps its optimizer state, so it can be trained further.
+    """
+    import shutil
+
+    run_dir, dest = Path(run_dir), Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    model = "best_model.zip" if best else "model.zip"
+    shutil.copyfile(run_dir / model, dest / "model.zip")
+    stats = run_dir / STATS_NAMES[model]
+    if stats.is_file():
+        shutil.copyfile(stats, dest / "vecnormalize.pkl")
+    for name in SHIPPED_FILES:
+        if (run_dir / name).is_file():
+            shutil.copyfile(run_dir / name, dest / name)
+    return dest

@@ -80,6 +80,19 @@ def _callbacks(run_dir: Path, eval_env, n_envs: int, total: int, opts: dict[str,
         def _on_training_end(self) -> None:
             self.bar.close()
 
+    class TimeBudget(BaseCallback):
+        """Stop learning after a wall-clock budget; the run is then saved as usual."""
+
+        def __init__(self, seconds: float) -> None:
+            super().__init__()
+            self.seconds = seconds
+
+        def _on_training_start(self) -> None:
+            self.t0 = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            return time.perf_counter() - self.t0 < self.seconds
+
     # the frequencies count calls, and one call steps every env: divide by n_envs
     evaluate = EvalCallback(
         eval_env,
@@ -103,6 +116,8 @@ def _callbacks(run_dir: Path, eval_env, n_envs: int, total: int, opts: dict[str,
         )
     if opts["progress"]:
         callbacks.append(Progress())
+    if opts.get("max_minutes"):
+        callbacks.append(TimeBudget(60.0 * opts["max_minutes"]))
     return CallbackList(callbacks)
 
 
@@ -126,6 +141,7 @@ def train(
     eval_episodes: int = 20,
     checkpoint_freq: int = 50_000,
     threads: int = 1,
+    max_minutes: float | None = None,
     tensorboard: bool | None = None,
     progress: bool = True,
     verbose: int = 0,
@@ -134,7 +150,8 @@ def train(
 
     ``config=True`` uses the shipped ``training/configs/<Env>-<algo>.yaml`` if there is one (SB3
     defaults otherwise), a path uses that file, ``None``/``False`` uses SB3 defaults.
-    ``overrides`` replace config keys (validated like the file).
+    ``overrides`` replace config keys (validated like the file). ``max_minutes`` stops
+    learning after that much wall time (the run is saved as usual; metrics say how far it got).
     """
     algo = algo.lower()
     cls = cfgmod.algo_class(algo)
@@ -202,6 +219,7 @@ def train(
             "checkpoint_freq": checkpoint_freq,
             "progress": progress,
             "verbose": verbose,
+            "max_minutes": max_minutes,
         }
         t0 = time.perf_counter()
         callbacks = _callbacks(run_dir, eval_env, n_envs, total, opts)
@@ -214,6 +232,43 @@ def train(
         venv.close()
         eval_env.close()
     metrics = _metrics(run_dir, resolved, wall, model.num_timesteps)
+    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    plot_learning_curve(run_dir)
+    return run_dir
+
+
+def finalize(run_dir: str | Path, steps: int | None = None) -> Path:
+    """Turn an interrupted run into a complete one from its latest (or ``steps``) checkpoint:
+    ``model.zip``, ``vecnormalize.pkl``, ``metrics.json`` (marked ``from_checkpoint``), curve."""
+    import re
+    import shutil
+
+    run_dir = Path(run_dir)
+    ckpts = {int(re.findall(r"_(\d+)_steps", p.name)[0]): p
+             for p in (run_dir / "checkpoints").glob("model_*_steps.zip")}
+    if not ckpts:
+        raise FileNotFoundError(f"no checkpoints in {run_dir / 'checkpoints'}")
+    n = steps if steps is not None else max(ckpts)
+    shutil.copyfile(ckpts[n], run_dir / "model.zip")
+    stats = run_dir / "checkpoints" / f"model_vecnormalize_{n}_steps.pkl"
+    if stats.is_file():
+        shutil.copyfile(stats, run_dir / "vecnormalize.pkl")
+    resolved = yaml.safe_load((run_dir / "config.yaml").read_text())
+    t = [float(line.split(",")[2]) for f in (run_dir / "monitor").glob("*.monitor.csv")
+         for line in f.read_text().splitlines()[2:]]
+    metrics = _metrics(run_dir, resolved, max(t, default=0.0), n)
+    metrics["from_checkpoint"] = n
+    # evaluations after the checkpoint belong to a later policy than the one shipped
+    if "eval_timesteps" in metrics:
+        keep = [i for i, x in enumerate(metrics["eval_timesteps"]) if x <= n]
+        for k in ("eval_timesteps", "eval_mean_reward", "eval_success_rate"):
+            if k in metrics:
+                metrics[k] = [metrics[k][i] for i in keep]
+        for k, src in (("final_eval_mean_reward", "eval_mean_reward"),
+                       ("final_eval_success_rate", "eval_success_rate")):
+            if metrics.get(src):
+                metrics[k] = metrics[src][-1]
+        metrics["best_eval_mean_reward"] = max(metrics["eval_mean_reward"], default=None)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     plot_learning_curve(run_dir)
     return run_dir
@@ -305,7 +360,7 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
         ax2.set_ylim(-0.02, 1.02)
         ax2.legend(loc="upper left")
     ax2.set_xlabel("timesteps")
-    ax2.set_ylabel("eval success rate")
+    ax2.set_ylabel("success rate")
     title = f"{metrics['env']} {metrics['algo'].upper()} seed {metrics['seed']}"
     if metrics.get("env_kwargs"):
         title += " " + ", ".join(f"{k}={v}" for k, v in metrics["env_kwargs"].items())
@@ -353,6 +408,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="0 disables")
     parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    parser.add_argument("--max-minutes", type=float, default=None,
+                        help="stop after this much wall time and save the run as usual")
     parser.add_argument(
         "--tensorboard",
         action=argparse.BooleanOptionalAction,
@@ -380,6 +437,7 @@ def run(args: argparse.Namespace) -> int:
             eval_episodes=args.eval_episodes,
             checkpoint_freq=args.checkpoint_freq,
             threads=args.threads,
+            max_minutes=args.max_minutes,
             tensorboard=args.tensorboard,
             progress=not args.no_progress,
             verbose=args.verbose,

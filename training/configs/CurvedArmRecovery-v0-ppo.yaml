@@ -3,11 +3,11 @@
 #   python -m rl_zoo3.train --algo ppo --env touchloc/CurvedArmRecovery-v0 --gym-packages touchloc.envs -conf training/configs/CurvedArmRecovery-v0-ppo.yaml
 touchloc/CurvedArmRecovery-v0:
   n_envs: 2
-  n_timesteps: 300000
+  n_timesteps: 150000
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=True)"
-  n_steps: 1024
-  batch_size: 256
+  n_steps: 512
+  batch_size: 128
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
@@ -16,4 +16,4 @@ touchloc/CurvedArmRecovery-v0:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=nn.Tanh, log_std_init=-0.5)"
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=nn.Tanh, log_std_init=0.0)"

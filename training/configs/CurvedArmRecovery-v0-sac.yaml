@@ -2,8 +2,8 @@
 #   touchloc train --env touchloc/CurvedArmRecovery-v0 --algo sac
 #   python -m rl_zoo3.train --algo sac --env touchloc/CurvedArmRecovery-v0 --gym-packages touchloc.envs -conf training/configs/CurvedArmRecovery-v0-sac.yaml
 touchloc/CurvedArmRecovery-v0:
-  n_envs: 1
-  n_timesteps: 100000
+  n_envs: 2
+  n_timesteps: 120000
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=False)"
   learning_rate: 3.0e-4
