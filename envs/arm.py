@@ -188,7 +188,7 @@ class Arm:
 
         self.record_link_frames = record_link_frames
         self._resets = 0
-        self._ramp_t0: float | None = None
+        self._ramp_n0: int | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int] | None = None
         self._emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
@@ -372,7 +372,9 @@ class Arm:
         qd = np.zeros(self.dof) if qd is None else check_command(qd, self.dof, "target qd")
         qdd = np.zeros(self.dof) if qdd is None else check_command(qdd, self.dof, "target qdd")
         qd = np.minimum(np.maximum(qd, -self._vmax), self._vmax)
-        self._ramp_t0 = self.sim.time - self.sim.timestep if ramp else None
+        # counted in steps, not read off the float clock: the same ramp must give the same
+        # targets whatever the absolute time (same-seed episodes must replay exactly)
+        self._ramp_n0 = self.sim.n_steps if ramp else None
         self._target = (q if ramp else np.minimum(np.maximum(q, self._q_lo), self._q_hi), qd, qdd)
         self._tau_raw = None
 
@@ -402,8 +404,8 @@ class Arm:
         if self._tau_raw is not None:
             return np.clip(self._tau_raw, -emax, emax)
         q_d, qd_d, qdd_d = self._target
-        if self._ramp_t0 is not None:
-            q_d = q_d + (self.sim.time - self._ramp_t0) * qd_d
+        if self._ramp_n0 is not None:
+            q_d = q_d + ((self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep) * qd_d
             q_d = np.minimum(np.maximum(q_d, self._q_lo), self._q_hi)
         if M is None or h is None:
             M = self.mass_matrix(q)

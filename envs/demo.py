@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
               f"{np.round(sc.p_WO, 3).tolist()} m, hit at {sc.s_contact:.0%} of the nominal path")
         est = u.last_estimate
         tc = u.true_contact or {}
-        print(f"detected at t = {u.sim.time - u.t_motion:.3f} s after the start of motion "
+        t_det = (u.sim.n_steps - u._n_motion) * u.sim.timestep
+        print(f"detected at t = {t_det:.3f} s after the start of motion "
               f"(statistic {u.statistic:.0f} > {u._threshold:.0f})")
         print(f"  true contact      link {tc.get('link', '-'):18s} p_W = "
               f"{np.round(tc.get('p_W', np.zeros(3)), 3).tolist()} m")

@@ -258,7 +258,6 @@ class RecoveryEnv(gym.Env):
                 "scenarios; the sensor noise model may be too pessimistic"
             )
         self._ready = True
-        self._t0 = self.sim.time
         obs = self._observe()
         info = self._info(dict.fromkeys(TERMS, 0.0))
         if self.render_mode == "human":
@@ -313,6 +312,7 @@ class RecoveryEnv(gym.Env):
         self.t_first_detect = None
         self.statistic = 0.0
         self.t_motion = self.sim.time
+        self._n_motion = self.sim.n_steps
         self.clear = self._clearance()
 
     def _run_nominal(self) -> bool:
@@ -388,6 +388,13 @@ class RecoveryEnv(gym.Env):
             self.render()
         return obs, float(sum(terms.values())), terminated, False, self._info(terms)
 
+    def _since_detection(self) -> float:
+        # from step counts, not differences of the float clock: those round differently at
+        # different absolute times, and same-seed episodes must replay bit for bit
+        if self.t_first_detect is None:
+            return 0.0
+        return (self.sim.n_steps - self._n_detect) * self.sim.timestep
+
     # -- physics and sensing ---------------------------------------------------------------
     def _substep(self) -> list:
         self.sim.step()
@@ -398,6 +405,7 @@ class RecoveryEnv(gym.Env):
         self.detected = self.statistic > self._threshold
         if self.detected and self.t_first_detect is None:
             self.t_first_detect = self.sim.time
+            self._n_detect = self.sim.n_steps
         return self._substep_force()
 
     def _substep_force(self, cps: list | None = None) -> list:
@@ -445,7 +453,7 @@ class RecoveryEnv(gym.Env):
             self.ever_contact = True
         elif self.ever_contact and not self.separated:
             self.separated = True
-            self.t_separation = self.sim.time - (self.t_first_detect or self.sim.time)
+            self.t_separation = self._since_detection()
         self.last_estimate = None
         if self.localization == "oracle" and self.in_contact:
             tc = self.true_contact
@@ -485,7 +493,7 @@ class RecoveryEnv(gym.Env):
         onehot = np.zeros(len(self.bodies))
         if self.c_body >= 0:
             onehot[self.c_body] = 1.0
-        t_det = 0.0 if self.t_first_detect is None else self.sim.time - self.t_first_detect
+        t_det = self._since_detection()
         parts = [q, qd, self.tau, [float(self.detected)], self.scenario.q_goal, [t_det], onehot,
                  self.c_point, self.c_normal, [self.c_force], [self.c_conf]]
         obs = np.concatenate([np.asarray(p, float).ravel() for p in parts])
