@@ -158,7 +158,11 @@ def _cache_key(kind: str, name: str, agent: Any, loc: str, episodes: int, seed: 
     else:
         from touchloc.training.baselines import BASELINES
 
-        ident = BASELINES[name].__name__  # retreat_localized and retreat_oracle share a class
+        cls = BASELINES[name]
+        # a subclass that only changes its default localization acts like its parent
+        while {k for k in vars(cls) if not k.startswith("__")} <= {"localization"}:
+            cls = cls.__base__
+        ident = cls.__name__
         loc = "*" if name in BLIND else loc
     return f"{kind}|{ident}|{loc}|{episodes}|{seed}"
 
