@@ -10,6 +10,7 @@ import pybullet as p
 import pytest
 import trimesh
 import yourdfpy
+
 from touchloc.meshes import ROBOTS, urdf_path
 from touchloc.meshes import generate as gen
 
