@@ -8,7 +8,7 @@ import trimesh
 
 from touchloc.localize import search
 from touchloc.localize.contact import ContactModel
-from touchloc.localize.hierarchy import build_tree, cached_tree, surface_hash
+from touchloc.localize.hierarchy import NODE_DIRS, build_tree, cached_tree, surface_hash
 from touchloc.localize.hygiene import buried_faces
 
 
@@ -68,7 +68,7 @@ def test_normals_split_narrow_cones():
     N = m.face_normals
     tree = build_tree(T, N, ContactModel(), leaf_size=4)
     leaves = np.flatnonzero(tree.child[:, 0] < 0)
-    assert (tree.ndir[leaves] == 8).all()
+    assert (tree.ndir[leaves] == NODE_DIRS).all()  # no leaf needs the whole-space cone
 
 
 def test_bad_input_rejected():
