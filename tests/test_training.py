@@ -164,3 +164,19 @@ def test_real_env_train_then_evaluate_is_reproducible(planar_run):
         d.pop("wall_s", None)
     assert first == again
     assert first["episodes"] == 2 and 0.0 <= first["success_rate"] <= 1.0
+
+
+def test_shipped_policies_load_and_act():
+    from touchloc.training.policy import default_policy, shipped_policies
+
+    found = shipped_policies()
+    if not found:
+        pytest.skip("no shipped policies")
+    for path in found:
+        assert (path / "model.zip").stat().st_size < 2_000_000, path
+        policy = SB3Policy(path)
+        obs = np.zeros(policy.model.observation_space.shape, np.float32)
+        action = policy.act(obs)
+        assert action.shape == policy.model.action_space.shape
+        assert np.all(np.abs(action) <= 1.0 + 1e-6)
+        assert default_policy(policy.env_id).is_dir()
