@@ -1,4 +1,4 @@
-"""``touchloc demo``: one PandaRecovery episode with ``retreat_localized``.
+"""``touchloc demo``: one PandaRecovery episode with ``retreat_localized`` (or ``--policy``).
 
 Prints where the arm was really hit and where the localizer put it, then the outcome, and
 saves a picture of the moment of detection: the scene, a close-up of the contact (blue:
@@ -18,6 +18,9 @@ import numpy as np
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", default="touchloc/PandaRecovery-v0")
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--policy", default=None,
+                        help="a trained policy instead of retreat_localized: a shipped name, "
+                             "run directory, model.zip, or 'default' (needs the train extra)")
     parser.add_argument("--out", type=Path, default=Path("touchloc_demo.png"),
                         help="PNG of the moment of contact ('' for none)")
 
@@ -55,7 +58,14 @@ def run(args: argparse.Namespace) -> int:
             print("  estimated contact: none")
         print(f"  contact force at detection {tc.get('force', float('nan')):.1f} N")
         shots = _snapshots(env, est, tc) if args.out else None
-        policy = make_baseline("retreat_localized", u.robot_info)
+        if args.policy:
+            from touchloc.training.policy import load_policy
+
+            policy = load_policy(args.env if args.policy == "default" else args.policy)
+            name = f"policy {args.policy}"
+        else:
+            policy = make_baseline("retreat_localized", u.robot_info)
+            name = "retreat_localized"
         policy.reset(info)
         done, steps, ret = False, 0, 0.0
         trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.clear],
@@ -77,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
               f"{info['recontacts']}, peak force while recovering {info['peak_force']:.1f} N, "
               f"return {ret:.1f}")
         if shots is not None:
-            _figure(args.out, shots, trace, env, est, tc, outcome)
+            _figure(args.out, shots, trace, env, est, tc, f"{name}: {outcome}")
             print(f"picture: {args.out}")
     finally:
         env.close()
@@ -165,7 +175,7 @@ def _figure(path: Path, shots: dict, trace: dict, env, est, tc: dict, outcome: s
     ax4.plot(t, 10 * np.asarray(trace["goal"]), label="distance to goal (0.1 rad)")
     ax4.axhline(0, color="k", lw=0.6)
     ax4.set_xlabel("s after detection")
-    ax4.set_title(f"recovery (retreat_localized): {outcome}")
+    ax4.set_title(f"recovery, {outcome}")
     ax4.legend(fontsize=8)
     err = (np.linalg.norm(p_est - p_true) * 1e3
            if p_est is not None and p_true is not None else float("nan"))

@@ -39,3 +39,14 @@ def test_bad_arguments_exit_nonzero():
     assert e.value.code == 2
     with pytest.raises(SystemExit, match="at least 1"):
         main(["bench", "paper", "--trials", "0"])
+
+
+def test_demo_detects_localizes_recovers_and_draws(tmp_path, capsys):
+    png = tmp_path / "demo.png"
+    assert main(["demo", "--out", str(png)]) == 0
+    out = capsys.readouterr().out
+    true_line = next(line for line in out.splitlines() if "true contact" in line)
+    est_line = next(line for line in out.splitlines() if "estimated contact" in line)
+    assert true_line.split()[3] == est_line.split()[3]  # the same link
+    assert "outcome: SUCCESS" in out
+    assert png.stat().st_size > 50_000
