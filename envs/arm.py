@@ -188,6 +188,7 @@ class Arm:
 
         self.record_link_frames = record_link_frames
         self._resets = 0
+        self._base_frame: tuple[np.ndarray, np.ndarray] | None = None
         self._ramp_n0: int | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int] | None = None
@@ -282,7 +283,14 @@ class Arm:
         return p_WL, R_WL.reshape(n, 3, 3)
 
     def base_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """URDF base-link frame: ``p_WB`` (3,) m, ``R_WB`` (3, 3)."""
+        """URDF base-link frame: ``p_WB`` (3,) m, ``R_WB`` (3, 3) (copies)."""
+        # the base is fixed (useFixedBase): read once, not on every control step
+        if self._base_frame is None:
+            self._base_frame = self._read_base_frame()
+        p_WB, R_WB = self._base_frame
+        return p_WB.copy(), R_WB.copy()
+
+    def _read_base_frame(self) -> tuple[np.ndarray, np.ndarray]:
         pos, orn = self._c.getBasePositionAndOrientation(self.id)
         # getBasePositionAndOrientation reports the base's inertial frame; undo its offset.
         dyn = self._c.getDynamicsInfo(self.id, -1)

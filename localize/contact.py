@@ -96,13 +96,3 @@ def point_generators(
         g_minus[..., 3:] -= tw
         g = np.stack([g_plus, g_minus], axis=3)  # (F, P, m, 2, 6)
     return np.ascontiguousarray(g.reshape(F, -1, 6))
-
-
-def face_generators(T: np.ndarray, normals: np.ndarray, model: ContactModel) -> np.ndarray:
-    """Generators (F, 3*m*s, 6) of triangles ``T`` (F, 3, 3) with outward ``normals``."""
-    return point_generators(T, normals, model)
-
-
-def corner_weights(beta: np.ndarray, n_points: int) -> np.ndarray:
-    """Total weight per corner (..., P) of NNLS coefficients ``beta`` (..., P*m*s)."""
-    return beta.reshape(*beta.shape[:-1], n_points, -1).sum(axis=-1)

@@ -47,12 +47,8 @@ def threshold(dof: int, false_alarm_rate: float) -> float:
 
 def statistic(tau: np.ndarray, L: np.ndarray) -> float:
     """Whitened squared norm ``||L^-1 tau||^2`` of a disturbance torque (dimensionless)."""
-    w = np.linalg.solve(L, tau) if L.ndim == 2 and not _is_diag(L) else tau / np.diag(L)
+    w = np.linalg.solve(L, tau)
     return float(w @ w)
-
-
-def _is_diag(L: np.ndarray) -> bool:
-    return bool(np.count_nonzero(L - np.diag(np.diag(L))) == 0)
 
 
 def detect(

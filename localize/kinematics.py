@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from touchloc.localize.urdf import PRISMATIC, REVOLUTE, Chain
+from touchloc.localize.urdf import REVOLUTE, Chain
 
 
 def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -81,5 +81,3 @@ def point_jacobian(chain: Chain, X_WL: np.ndarray, link: int, p_W: np.ndarray) -
     J = np.where(rev[:, None], np.cross(z_W, p_W - o_W), z_W).T
     return J * chain.ancestors[link]
 
-
-__all__ = ["forward_kinematics", "joint_axes", "wrench_to_torque", "point_jacobian", "PRISMATIC"]

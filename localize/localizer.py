@@ -341,14 +341,7 @@ class Localizer:
         self.index = build_index(model, self.contact, hygiene=hygiene, leaf_size=leaf_size,
                                  use_cache=use_cache, trees=strategy == "hierarchical")
         ix = self.index
-        ch = model.chain
-        self._chain = (np.ascontiguousarray(ch.X_PJ, dtype=float),
-                       np.ascontiguousarray(ch.joint_type, dtype=np.int64),
-                       np.ascontiguousarray(ch.axis_J, dtype=float),
-                       np.ascontiguousarray(ch.q_index, dtype=np.int64),
-                       np.ascontiguousarray(ch.parent, dtype=np.int64),
-                       np.ascontiguousarray(ch.child_of_joint, dtype=np.int64),
-                       np.ascontiguousarray(ch.ancestors, dtype=np.bool_))
+        self._chain = model.chain.arrays()
         self._roots = np.array([model.bodies[k].root for k in ix.bodies], dtype=np.int64)
         nb = len(ix.bodies)
         self._X = np.zeros((nb, 4, 4))

@@ -2,7 +2,7 @@
 
 Everything per query runs in numba: forward kinematics and the bodies' wrench-to-torque maps
 (:func:`body_maps`, tested against :mod:`touchloc.localize.kinematics`), the whitened SVD
-reduction of each body's map (:func:`reduce_bodies`, as :func:`solver.reduce`), and the two
+reduction of each body's map (:func:`reduce_bodies`), and the two
 searches over the faces of all bodies at once:
 
 - :func:`brute_force`: every face, C = M·Gᵀ built column by column inside the loop (no
@@ -443,7 +443,7 @@ def face_points(tri, nrm, dirs, kappa, face_body, rank, X, gs, beta, out_p, out_
     """World contact points, forces and normals (K, 3) of global faces ``gs`` (K,) with NNLS
     coefficients ``beta`` (K, ncol), bodies posed by X (nb, 4, 4): the fitted wrench's line
     of action met with the face plane where the body's map has rank 6, else the
-    corner-weighted centre of pressure (as :func:`solver.contact_points`)."""
+    corner-weighted centre of pressure."""
     m = dirs.shape[1]
     soft = kappa > 0.0
     f = np.zeros(3)
