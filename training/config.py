@@ -45,17 +45,22 @@ class TrainConfig:
     )
     hyperparams: dict[str, Any] = field(default_factory=dict)
     source: str | None = None
+    #: the validated ``imitation:`` section (an ``ImitationConfig``), None: PPO from scratch
+    imitation: Any = None
 
     def as_yaml_dict(self) -> dict[str, Any]:
         """The config as plain YAML data (what the run directory records)."""
-        return {
+        out = {
             "algo": self.algo,
             "n_envs": self.n_envs,
             "n_timesteps": self.n_timesteps,
             "policy": self.policy,
-            "normalize": dict(self.normalize),
+            "normalize": None if self.normalize is None else dict(self.normalize),
             **self.hyperparams,
         }
+        if self.imitation is not None:
+            out["imitation"] = self.imitation.as_dict()
+        return out
 
 
 def algo_class(algo: str) -> type:
@@ -158,6 +163,13 @@ def resolve(
     data = _section(raw, env_id, path)
     for key in RUN_KEYS:
         data.pop(key, None)
+    # the imitation section sits beside the env's section (zoo ignores other top-level keys,
+    # so the file stays usable by rl_zoo3) or, in a flat config, among the hyperparameters
+    imitation = data.pop("imitation", None)
+    if imitation is None and isinstance(raw, Mapping) and env_id and (
+        env_id in raw or env_short_name(env_id) in raw
+    ):
+        imitation = raw.get("imitation")
     params = set(inspect.signature(cls.__init__).parameters) - {"self", "policy"}
     valid = sorted((params - set(RESERVED)) | set(ZOO_KEYS))
     unknown = [k for k in data if k not in valid]
@@ -167,6 +179,7 @@ def resolve(
             f"valid keys: {', '.join(valid)}"
         )
     cfg = TrainConfig(algo=algo.lower(), source=path)
+    cfg.imitation = parse_imitation(imitation, algo, path, valid)
     if "n_envs" in data:
         cfg.n_envs = int(data.pop("n_envs"))
     if "n_timesteps" in data:
@@ -179,6 +192,30 @@ def resolve(
         raise ConfigError(f"{path}: n_envs and n_timesteps must be positive")
     cfg.hyperparams = data
     return cfg
+
+
+def parse_imitation(raw: Any, algo: str, path: str = "<config>",
+                    valid: list[str] | None = None):
+    """Validate an ``imitation:`` section (see :mod:`touchloc.training.imitation`)."""
+    from touchloc.training.imitation import parse_config
+
+    icfg = parse_config(raw, path)
+    if icfg is None:
+        return None
+    if algo.lower() != "ppo":
+        raise ConfigError(f"{path}: imitation is implemented for PPO only, not {algo.upper()}")
+    if valid is None:
+        cls = algo_class(algo)
+        params = set(inspect.signature(cls.__init__).parameters) - {"self", "policy"}
+        valid = sorted(params - set(RESERVED))
+    allowed = [k for k in valid if k not in ZOO_KEYS]
+    bad = [k for k in icfg.finetune if k not in allowed]
+    if bad:
+        raise ConfigError(
+            f"{path}: unknown imitation.finetune key(s) {', '.join(map(repr, bad))} for "
+            f"{algo.upper()}; valid keys: {', '.join(allowed)}"
+        )
+    return icfg
 
 
 def load(path: str | Path | None, algo: str, env_id: str = "") -> TrainConfig:

@@ -145,6 +145,7 @@ def train(
     tensorboard: bool | None = None,
     progress: bool = True,
     verbose: int = 0,
+    imitation: bool | str | dict[str, Any] | None = None,
 ) -> Path:
     """Train ``algo`` on ``env_id`` and return the run directory.
 
@@ -152,6 +153,13 @@ def train(
     defaults otherwise), a path uses that file, ``None``/``False`` uses SB3 defaults.
     ``overrides`` replace config keys (validated like the file). ``max_minutes`` stops
     learning after that much wall time (the run is saved as usual; metrics say how far it got).
+
+    ``imitation``: ``None`` uses the config's ``imitation:`` section (if any); ``False``
+    trains from scratch; a teacher name replaces the section's teacher (the section's other
+    keys, or the defaults); a mapping replaces section keys. With imitation the policy is first
+    behaviour-cloned (+ DAgger) from the teacher (:mod:`touchloc.training.imitation`), the
+    clone is saved in ``<run>/bc/`` (a policy directory of its own), then PPO fine-tunes it
+    with the section's ``finetune`` keys applied. ``max_minutes`` counts the imitation time too.
     """
     algo = algo.lower()
     cls = cfgmod.algo_class(algo)
@@ -161,6 +169,8 @@ def train(
     if overrides:
         merged = {**cfg.as_yaml_dict(), **overrides}
         cfg = cfgmod.resolve(merged, algo, env_id, f"{cfg.source} + overrides")
+    if imitation is not None:
+        cfg.imitation = _imitation_override(cfg, imitation, algo)
     if localization is not None and localization not in LOCALIZATIONS:
         raise cfgmod.ConfigError(
             f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
@@ -203,6 +213,14 @@ def train(
     elif tb and not _has("tensorboard"):
         print("touchloc train: tensorboard is not installed; not logging to it", file=sys.stderr)
         tb = False
+    icfg = cfg.imitation
+    kwargs_cfg = cfg
+    if icfg is not None and icfg.finetune:
+        # PPO after BC: the fine-tuning keys replace the config's (e.g. a smaller step size)
+        import dataclasses
+
+        kwargs_cfg = dataclasses.replace(cfg, hyperparams={**cfg.hyperparams, **icfg.finetune})
+    imitation_stats = None
     try:
         model = cls(
             cfg.policy,
@@ -211,7 +229,7 @@ def train(
             device="cpu",
             verbose=verbose,
             tensorboard_log=str(run_dir / "tb") if tb else None,
-            **cfgmod.algo_kwargs(cfg),
+            **cfgmod.algo_kwargs(kwargs_cfg),
         )
         opts = {
             "eval_freq": eval_freq,
@@ -221,6 +239,18 @@ def train(
             "verbose": verbose,
             "max_minutes": max_minutes,
         }
+        t_start = time.perf_counter()
+        if icfg is not None:
+            from touchloc.training import imitation as immod
+
+            imitation_stats = immod.pretrain(
+                model, venv if isinstance(venv, VecNormalize) else None, env_id, env_kwargs,
+                icfg, seed=seed, workers=n_envs,
+                log=lambda m: print(m, file=sys.stderr, flush=True),
+            )
+            _save_bc(run_dir, model, venv, resolved)
+            if max_minutes:
+                opts["max_minutes"] = max(max_minutes - imitation_stats["wall_time_s"] / 60, 0.01)
         t0 = time.perf_counter()
         callbacks = _callbacks(run_dir, eval_env, n_envs, total, opts)
         model.learn(total_timesteps=total, callback=callbacks)
@@ -232,9 +262,38 @@ def train(
         venv.close()
         eval_env.close()
     metrics = _metrics(run_dir, resolved, wall, model.num_timesteps)
+    if imitation_stats is not None:
+        metrics["imitation"] = imitation_stats
+        metrics["total_wall_time_s"] = round(time.perf_counter() - t_start, 1)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     plot_learning_curve(run_dir)
     return run_dir
+
+
+def _imitation_override(cfg: cfgmod.TrainConfig, imitation: Any, algo: str):
+    """The config's imitation section with ``train(imitation=...)`` applied."""
+    if imitation is False:
+        return None
+    base = cfg.imitation.as_dict() if cfg.imitation is not None else {}
+    if imitation is True:
+        update: dict[str, Any] = {}
+    elif isinstance(imitation, str):
+        update = {"teacher": imitation}
+    else:
+        update = dict(imitation)
+    return cfgmod.parse_imitation({**base, **update}, algo, f"{cfg.source} + imitation")
+
+
+def _save_bc(run_dir: Path, model, venv, resolved: dict) -> None:
+    """The behaviour-cloned policy before PPO, as a policy directory of its own: ``<run>/bc``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    bc = run_dir / "bc"
+    bc.mkdir(exist_ok=True)
+    model.save(str(bc / "model.zip"))
+    if isinstance(venv, VecNormalize):
+        venv.save(str(bc / "vecnormalize.pkl"))
+    (bc / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
 
 
 def finalize(run_dir: str | Path, steps: int | None = None) -> Path:
@@ -339,9 +398,25 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
     run_dir = Path(run_dir)
     metrics = json.loads((run_dir / "metrics.json").read_text())
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 3.6))
+    # with imitation, the x axis counts every env step: demos (+ DAgger, + the student's
+    # check) first, then PPO from the dashed line on
+    im = metrics.get("imitation")
+    x0 = int(im.get("env_steps", 0)) if im else 0
+    if im:
+        for a in (ax, ax2):
+            a.axvline(x0, color="k", ls="--", lw=0.8)
+            a.annotate("PPO starts", (x0, 0.98), xycoords=("data", "axes fraction"),
+                       ha="left", va="top", fontsize=8, xytext=(3, 0),
+                       textcoords="offset points")
+        ax2.plot([0], [im["teacher_success_rate"]], "s", color="C1",
+                 label=f"teacher ({im['teacher']}, {im['demo_episodes']} demos)")
+        if im.get("student_success_rate") is not None:
+            ax2.plot([x0], [im["student_success_rate"]], "D", color="C3",
+                     label=f"after BC ({im['student_eval_episodes']} ep.)")
     train_curve = _monitor_curve(run_dir)
     if train_curve is not None:
         x, r, ok = train_curve
+        x = x + x0
         k = max(1, len(r) // 50)
         box = np.ones(k) / k
         ax.plot(x[k - 1 :], np.convolve(r, box, mode="valid"), color="0.6",
@@ -350,21 +425,27 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
             ax2.plot(x[k - 1 :], np.convolve(ok, box, mode="valid"), color="0.6",
                      label=f"train (mean of {k})")
     if "eval_timesteps" in metrics:
-        ax.plot(metrics["eval_timesteps"], metrics["eval_mean_reward"], "o-", label="eval")
-    ax.set_xlabel("timesteps")
+        ev_x = np.asarray(metrics["eval_timesteps"]) + x0
+        ax.plot(ev_x, metrics["eval_mean_reward"], "o-", label="eval")
+    if im:
+        ax.set_xlim(left=0)
+    ax.set_xlabel("env steps (imitation + PPO)" if im else "timesteps")
     ax.set_ylabel("episode return")
     ax.legend(loc="lower right")
     if "eval_success_rate" in metrics:
-        ax2.plot(metrics["eval_timesteps"], metrics["eval_success_rate"], "o-", color="C2",
-                 label="eval")
-        ax2.set_ylim(-0.02, 1.02)
-        ax2.legend(loc="upper left")
-    ax2.set_xlabel("timesteps")
+        ax2.plot(ev_x, metrics["eval_success_rate"], "o-", color="C2", label="eval")
+    ax2.set_ylim(-0.02, 1.02)
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(loc="upper left", fontsize=8)
+    ax2.set_xlabel("env steps (imitation + PPO)" if im else "timesteps")
     ax2.set_ylabel("success rate")
     title = f"{metrics['env']} {metrics['algo'].upper()} seed {metrics['seed']}"
     if metrics.get("env_kwargs"):
         title += " " + ", ".join(f"{k}={v}" for k, v in metrics["env_kwargs"].items())
-    fig.suptitle(f"{title} ({metrics['wall_time_s']:.0f} s)")
+    if im:
+        title += f", BC from {im['teacher']}"
+    wall = metrics.get("total_wall_time_s", metrics["wall_time_s"])
+    fig.suptitle(f"{title} ({wall:.0f} s)")
     fig.tight_layout()
     path = run_dir / "learning_curve.png"
     fig.savefig(path, dpi=110)
@@ -416,6 +497,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="log to <run>/tb (default: if tensorboard is installed)",
     )
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--imitation-teacher", metavar="NAME", default=None,
+                       help="behaviour-clone this scripted baseline before PPO (replaces the "
+                            "config's imitation teacher; the section's other keys or defaults)")
+    group.add_argument("--no-imitation", action="store_true",
+                       help="ignore the config's imitation section: PPO from scratch")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("-v", "--verbose", type=int, default=0)
 
@@ -441,12 +528,18 @@ def run(args: argparse.Namespace) -> int:
             tensorboard=args.tensorboard,
             progress=not args.no_progress,
             verbose=args.verbose,
+            imitation=False if args.no_imitation else args.imitation_teacher,
         )
     except cfgmod.ConfigError as exc:
         print(f"touchloc train: {exc}", file=sys.stderr)
         return 2
     metrics = json.loads((run_dir / "metrics.json").read_text())
     summary = {k: metrics.get(k) for k in ("timesteps", "wall_time_s", "steps_per_s")}
+    if "imitation" in metrics:
+        im = metrics["imitation"]
+        summary["total_wall_time_s"] = metrics.get("total_wall_time_s")
+        for key in ("teacher_success_rate", "bc_loss", "student_success_rate"):
+            summary[f"imitation_{key}"] = im.get(key)
     for key in ("final_eval_mean_reward", "final_eval_success_rate"):
         if key in metrics:
             summary[key] = metrics[key]

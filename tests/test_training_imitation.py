@@ -1,0 +1,146 @@
+"""Behaviour cloning from a scripted teacher: it learns; bad configs fail; train() runs it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from touchloc.training import config as cfgmod  # noqa: E402
+from touchloc.training import imitation as immod  # noqa: E402
+from touchloc.training import train as trainmod  # noqa: E402
+
+ENV = "touchloc/PlanarArmRecovery-v0"
+
+
+def _model_and_venv():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    venv = VecNormalize(DummyVecEnv([lambda: trainmod.make_env(ENV)]))
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu",
+                policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}})
+    return model, venv
+
+
+def test_bc_reduces_action_error_on_held_out_demo_states():
+    # six oracle-planner episodes; a random fifth of their states is held out
+    eps = immod.rollouts(ENV, {"localization": "oracle"}, "retreat_oracle", range(100, 106))
+    model, venv = _model_and_venv()
+    try:
+        immod.fit_normalization(venv, eps, gamma=0.99)
+        # the statistics are the demos' own
+        raw = np.concatenate([e["obs"] for e in eps]).astype(np.float64)
+        assert np.allclose(venv.obs_rms.mean, raw.mean(axis=0), atol=1e-6)
+        assert np.allclose(venv.obs_rms.var, raw.var(axis=0), rtol=1e-3, atol=1e-5)
+        obs = immod._normalized(venv, raw)
+        act = np.concatenate([e["act"] for e in eps])
+        test = np.random.default_rng(0).random(len(obs)) < 0.2
+        before = immod.bc_loss(model.policy, obs[test], act[test])
+        losses = immod.fit_actor(model.policy, obs[~test], act[~test], epochs=40,
+                                 batch_size=128, lr=1e-3)
+        after = immod.bc_loss(model.policy, obs[test], act[test])
+    finally:
+        venv.close()
+    assert losses[-1] < 0.5 * losses[0]
+    assert after < 0.5 * before, (before, after)
+    # the student acts with the regressed mean, inside the action box
+    student = immod._student(model.policy, venv)
+    a = student(raw[0].astype(np.float32))
+    assert a.shape == act.shape[1:] and np.all(np.abs(a) <= 1.0)
+
+
+def test_unknown_imitation_key_is_a_clear_error():
+    with pytest.raises(cfgmod.ConfigError, match=r"unknown imitation key\(s\) 'episods'"):
+        cfgmod.resolve({"imitation": {"teacher": "retreat_oracle", "episods": 3}}, "ppo", ENV)
+
+
+def test_unknown_teacher_is_a_clear_error():
+    with pytest.raises(cfgmod.ConfigError, match=r"unknown imitation teacher 'retreat_magic'.*"
+                                                 r"retreat_oracle"):
+        cfgmod.resolve({"imitation": {"teacher": "retreat_magic"}}, "ppo", ENV)
+    with pytest.raises(cfgmod.ConfigError, match="unknown imitation teacher 'nope'"):
+        trainmod.train(ENV, "ppo", config=None, imitation="nope", out="/nonexistent/never")
+
+
+def test_bad_values_and_finetune_keys_and_algo():
+    with pytest.raises(cfgmod.ConfigError, match=r"imitation.episodes"):
+        cfgmod.resolve({"imitation": {"episodes": "many"}}, "ppo", ENV)
+    with pytest.raises(cfgmod.ConfigError, match=r"imitation.finetune key\(s\) 'lr'"):
+        cfgmod.resolve({"imitation": {"finetune": {"lr": 1e-4}}}, "ppo", ENV)
+    with pytest.raises(cfgmod.ConfigError, match="PPO only"):
+        cfgmod.resolve({"imitation": {"teacher": "retreat_oracle"}}, "sac", ENV)
+
+
+def test_zoo_layout_keeps_imitation_beside_the_env_section(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text(f"{ENV}:\n  n_steps: 64\nimitation:\n  teacher: retreat_oracle\n"
+                    "  episodes: 7\n  finetune: {learning_rate: 1.0e-4}\n")
+    cfg = cfgmod.load(path, "ppo", ENV)
+    assert cfg.hyperparams == {"n_steps": 64}  # rl_zoo3 reads only the env's section
+    assert cfg.imitation.teacher == "retreat_oracle" and cfg.imitation.episodes == 7
+    # the run directory's flat config.yaml reads back with its imitation section
+    again = cfgmod.resolve(cfg.as_yaml_dict(), "ppo", ENV)
+    assert again.imitation == cfg.imitation
+    # every shipped PPO config still validates
+    for env_id in ("PlanarArmRecovery-v0", "CurvedArmRecovery-v0", "PandaRecovery-v0"):
+        cfgmod.load(cfgmod.default_config_path(f"touchloc/{env_id}", "ppo"), "ppo",
+                    f"touchloc/{env_id}")
+
+
+def test_cli_forwards_imitation_options(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake_train(*args, **kwargs):
+        seen.update(kwargs)
+        (tmp_path / "metrics.json").write_text(json.dumps({"timesteps": 1}))
+        return tmp_path
+
+    monkeypatch.setattr(trainmod, "train", fake_train)
+    parser = argparse.ArgumentParser()
+    trainmod.add_arguments(parser)
+    trainmod.run(parser.parse_args(["--env", ENV, "--imitation-teacher", "retreat_oracle"]))
+    assert seen["imitation"] == "retreat_oracle"
+    trainmod.run(parser.parse_args(["--env", ENV, "--no-imitation"]))
+    assert seen["imitation"] is False
+    trainmod.run(parser.parse_args(["--env", ENV]))
+    assert seen["imitation"] is None  # the config decides
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--env", ENV, "--no-imitation", "--imitation-teacher", "stop"])
+
+
+def test_train_with_imitation_end_to_end(tmp_path):
+    out = trainmod.train(
+        ENV, "ppo", config=None, timesteps=128, seed=1, out=tmp_path / "run", n_envs=1,
+        overrides={"n_steps": 64, "batch_size": 64, "n_epochs": 1,
+                   "policy_kwargs": {"net_arch": [32]}},
+        eval_freq=128, eval_episodes=1, checkpoint_freq=0, progress=False,
+        imitation={"teacher": "retreat_oracle", "episodes": 2, "epochs": 2, "dagger_rounds": 1,
+                   "dagger_episodes": 1, "eval_episodes": 1, "value_epochs": 1,
+                   "log_std_init_after": -2.0, "finetune": {"learning_rate": 1e-4}},
+    )
+    metrics = json.loads((out / "metrics.json").read_text())
+    im = metrics["imitation"]
+    assert im["teacher"] == "retreat_oracle" and im["demo_episodes"] == 2
+    assert 0.0 <= im["teacher_success_rate"] <= 1.0
+    assert im["bc_loss"] > 0 and len(im["bc_loss_curve"]) == 2
+    assert im["student_success_rate"] in (0.0, 1.0) and im["student_eval_episodes"] == 1
+    assert len(im["dagger"]) == 1 and im["bc_states"] > im["demo_steps"]
+    assert im["env_steps"] >= im["demo_steps"] and metrics["timesteps"] >= 128
+    assert metrics["total_wall_time_s"] >= metrics["wall_time_s"]
+    assert (out / "learning_curve.png").stat().st_size > 1000
+    # the clone before PPO is a policy directory of its own; the fine-tuned model keeps the
+    # narrow Gaussian and the fine-tuning step size
+    from stable_baselines3 import PPO
+
+    for d in (out / "bc", out):
+        assert (d / "model.zip").is_file() and (d / "vecnormalize.pkl").is_file()
+    bc = PPO.load(out / "bc" / "model.zip", device="cpu")
+    assert np.allclose(bc.policy.log_std.detach().numpy(), -2.0)
+    assert bc.learning_rate == pytest.approx(1e-4)
+    saved = cfgmod.load(out / "config.yaml", "ppo", ENV)
+    assert saved.imitation.teacher == "retreat_oracle"

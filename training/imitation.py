@@ -1,0 +1,457 @@
+"""Behaviour cloning (+ DAgger) from a scripted teacher, to start PPO from a working actor.
+
+PPO from scratch never finds the multi-second detour a recovery needs; the scripted planners of
+:mod:`touchloc.training.baselines` do. :func:`pretrain` turns one of them into the initial
+policy of a PPO run:
+
+1. **Demonstrations**: ``episodes`` teacher episodes in the training env (same env kwargs, so
+   the same localization: under ``"none"`` the teacher sees zeros for the contact too). The
+   teacher is stepped along with each episode from ``reset(info)``; every observation is
+   labelled with the teacher's action. Seeds ``seed + 20000 + i`` (training uses ``seed``,
+   evaluation ``seed + 10000``).
+2. **Normalization**: the run's ``VecNormalize`` statistics (observation mean/variance and the
+   discounted-return variance that scales rewards) are computed from the demonstrations, so the
+   network is trained on exactly the inputs PPO will feed it; PPO keeps updating them from there.
+3. **BC**: the actor's mean action (``action_net(mlp_extractor(obs))``) regresses the teacher's
+   action (MSE) for ``epochs`` epochs with Adam; ``success_only`` keeps only the teacher
+   episodes that succeeded. The value net regresses the normalized Monte-Carlo returns of the
+   same episodes (``value_epochs``), so PPO's first advantages are not noise.
+4. **DAgger** (``dagger_rounds`` > 0): each round runs ``dagger_episodes`` episodes in which
+   the executed action is the teacher's with probability ``beta`` per step (``beta =
+   dagger_beta ** round``) and the student's (deterministic) otherwise; the teacher sees every
+   observation and replans from the current joint positions, so its action labels every visited
+   state. The labelled states join the data set and BC is re-run on all of it.
+5. ``log_std`` is set to ``log_std_init_after`` (a narrow Gaussian, so PPO's exploration does
+   not wash out the cloned actor), and the student is evaluated (``eval_episodes``,
+   deterministic) before PPO starts.
+
+The configuration is the ``imitation:`` section of a training config (see
+:func:`parse_config`); ``finetune`` holds algorithm keys (e.g. a smaller ``learning_rate`` or
+``clip_range``) applied to PPO only when imitation is on.
+
+torch and stable-baselines3 are imported inside the functions.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from touchloc.training.config import ConfigError
+
+SEED_OFFSET = 20_000  # demo and DAgger episode seeds: seed + SEED_OFFSET + i
+STUDENT_SEED_OFFSET = 30_000  # the student's check after BC
+
+
+class ImitationError(ConfigError):
+    """A bad ``imitation:`` section: unknown key, unknown teacher, bad value."""
+
+
+@dataclass
+class ImitationConfig:
+    """The ``imitation:`` section of a training config (every key optional but ``teacher``)."""
+
+    teacher: str = "retreat_localized"
+    episodes: int = 50  # teacher demonstrations
+    epochs: int = 30  # BC epochs over the data set (each round)
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    success_only: bool = False  # BC on successful teacher episodes only (DAgger labels all)
+    dagger_rounds: int = 0
+    dagger_episodes: int = 20  # per round
+    dagger_beta: float = 0.5  # teacher-action probability in round k: dagger_beta ** k
+    value_epochs: int = 10  # 0: leave the value net untrained
+    log_std_init_after: float = -1.5  # log std of the Gaussian when PPO starts
+    eval_episodes: int = 20  # student check after BC (0 skips it)
+    workers: int = 0  # processes for the rollouts; 0: the run's n_envs
+    finetune: dict[str, Any] = field(default_factory=dict)  # algo keys for PPO after BC
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def teacher_names() -> list[str]:
+    from touchloc.training.baselines import BASELINES
+
+    return sorted(BASELINES)
+
+
+def parse_config(raw: Any, where: str = "<config>") -> ImitationConfig | None:
+    """Validate an ``imitation:`` mapping; ``None``/``False`` -> no imitation.
+
+    Unknown keys, an unknown teacher and out-of-range values raise :class:`ImitationError`
+    naming them. (``finetune`` keys are validated against the algorithm by the caller.)
+    """
+    if raw is None or raw is False:
+        return None
+    if isinstance(raw, ImitationConfig):
+        return raw
+    if not isinstance(raw, Mapping):
+        raise ImitationError(f"{where}: imitation must be a mapping, got {raw!r}")
+    valid = [f.name for f in fields(ImitationConfig)]
+    unknown = [k for k in raw if k not in valid]
+    if unknown:
+        raise ImitationError(
+            f"{where}: unknown imitation key(s) {', '.join(map(repr, unknown))}; "
+            f"valid keys: {', '.join(valid)}"
+        )
+    cfg = ImitationConfig()
+    for f in fields(ImitationConfig):
+        if f.name not in raw:
+            continue
+        value = raw[f.name]
+        try:
+            if f.name == "teacher":
+                value = str(value)
+            elif f.name == "finetune":
+                if value is None:
+                    value = {}
+                if not isinstance(value, Mapping):
+                    raise TypeError("a mapping of algorithm keys")
+                value = dict(value)
+            elif f.name == "success_only":
+                if not isinstance(value, bool):
+                    raise TypeError("true or false")
+            elif isinstance(f.default, int):
+                if isinstance(value, bool) or float(value) != int(float(value)):
+                    raise TypeError("an integer")
+                value = int(float(value))
+            else:
+                value = float(value)
+        except (TypeError, ValueError) as exc:
+            raise ImitationError(f"{where}: imitation.{f.name}={value!r}: expected {exc}") from None
+        setattr(cfg, f.name, value)
+    names = teacher_names()
+    if cfg.teacher not in names:
+        raise ImitationError(
+            f"{where}: unknown imitation teacher {cfg.teacher!r}; teachers are {', '.join(names)}"
+        )
+    for key in ("episodes", "epochs", "batch_size"):
+        if getattr(cfg, key) < 1:
+            raise ImitationError(f"{where}: imitation.{key} must be positive")
+    for key in ("dagger_rounds", "dagger_episodes", "value_epochs", "eval_episodes", "workers"):
+        if getattr(cfg, key) < 0:
+            raise ImitationError(f"{where}: imitation.{key} must be >= 0")
+    if not 0.0 <= cfg.dagger_beta <= 1.0:
+        raise ImitationError(f"{where}: imitation.dagger_beta must be in [0, 1]")
+    if cfg.learning_rate <= 0:
+        raise ImitationError(f"{where}: imitation.learning_rate must be positive")
+    return cfg
+
+
+# -- rollouts ------------------------------------------------------------------------------------
+class _Student:
+    """A policy network plus frozen observation statistics: raw obs -> deterministic action."""
+
+    def __init__(self, policy, mean: np.ndarray, var: np.ndarray, clip: float, eps: float) -> None:
+        self.policy, self.mean, self.std, self.clip = policy, mean, np.sqrt(var + eps), clip
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        import torch
+
+        z = np.clip((obs - self.mean) / self.std, -self.clip, self.clip).astype(np.float32)
+        with torch.no_grad():
+            a = self.policy._predict(torch.as_tensor(z[None]), deterministic=True)
+        return np.clip(a.numpy()[0], -1.0, 1.0).astype(np.float32)
+
+
+def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
+             label: bool = True) -> dict[str, Any]:
+    """One episode; the executed action is the teacher's with probability beta per step."""
+    obs, info = env.reset(seed=int(seed))
+    teacher.reset(info)
+    O, A, R = [], [], []
+    while True:
+        a_teacher = teacher.act(obs) if label or student is None else None
+        if student is None or (beta > 0 and rng.random() < beta):
+            a = a_teacher
+        else:
+            a = student(obs)
+        O.append(np.asarray(obs, np.float32))
+        if a_teacher is not None:
+            A.append(np.asarray(a_teacher, np.float32))
+        obs, r, term, trunc, info = env.step(a)
+        R.append(float(r))
+        if term or trunc:
+            break
+    return {
+        "obs": np.stack(O),
+        "act": np.stack(A) if A else None,
+        "rew": np.asarray(R, np.float64),
+        "success": bool(info.get("is_success", False)),
+        "seed": int(seed),
+    }
+
+
+def _run_episodes(env_id: str, env_kwargs: dict, teacher_name: str, seeds: list[int],
+                  student=None, beta: float = 1.0, rng_seed: int = 0,
+                  label: bool = True) -> list[dict[str, Any]]:
+    """Episodes on one fresh env (module-level: the rollout workers call it)."""
+    import torch
+
+    from touchloc.training.baselines import make_baseline
+    from touchloc.training.train import make_env
+
+    torch.set_num_threads(1)
+    env = make_env(env_id, env_kwargs)
+    try:
+        teacher = make_baseline(teacher_name, env.unwrapped.robot_info)
+        rng = np.random.default_rng(rng_seed)
+        return [_episode(env, teacher, s, student, beta, rng, label) for s in seeds]
+    finally:
+        env.close()
+
+
+def rollouts(env_id: str, env_kwargs: dict, teacher: str, seeds: list[int], workers: int = 1,
+             student=None, beta: float = 1.0, rng_seed: int = 0,
+             label: bool = True) -> list[dict[str, Any]]:
+    """Episodes for ``seeds`` (in order), split over ``workers`` processes when > 1."""
+    seeds = list(seeds)
+    workers = max(1, min(workers, len(seeds)))
+    if workers == 1:
+        return _run_episodes(env_id, env_kwargs, teacher, seeds, student, beta, rng_seed, label)
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    chunks = [seeds[i::workers] for i in range(workers)]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver")) as pool:
+        futures = [pool.submit(_run_episodes, env_id, env_kwargs, teacher, c, student, beta,
+                               rng_seed + i, label) for i, c in enumerate(chunks)]
+        parts = [f.result() for f in futures]
+    by_seed = {ep["seed"]: ep for part in parts for ep in part}
+    return [by_seed[s] for s in seeds]
+
+
+# -- normalization ---------------------------------------------------------------------------------
+def fit_normalization(venv, episodes: list[dict[str, Any]], gamma: float) -> None:
+    """Set a VecNormalize's statistics from demonstrations: observation mean/variance, and the
+    variance of the running discounted return it scales rewards by (replayed per episode)."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    if venv is None:
+        return
+    obs = np.concatenate([ep["obs"] for ep in episodes]).astype(np.float64)
+    if getattr(venv, "norm_obs", False):
+        rms = RunningMeanStd(shape=venv.obs_rms.mean.shape)
+        rms.update(obs)
+        venv.obs_rms = rms
+    if getattr(venv, "norm_reward", False):
+        returns = []
+        for ep in episodes:
+            g = 0.0
+            for r in ep["rew"]:
+                g = g * gamma + r
+                returns.append(g)
+        rms = RunningMeanStd(shape=())
+        rms.update(np.asarray(returns, np.float64))
+        venv.ret_rms = rms
+
+
+def _normalized(venv, obs: np.ndarray) -> np.ndarray:
+    if venv is None or not getattr(venv, "norm_obs", False):
+        return obs.astype(np.float32)
+    return venv.normalize_obs(obs).astype(np.float32)
+
+
+def _reward_scale(venv, rew: np.ndarray) -> np.ndarray:
+    if venv is None or not getattr(venv, "norm_reward", False):
+        return rew
+    return venv.normalize_reward(rew)
+
+
+def _returns(rew: np.ndarray, gamma: float) -> np.ndarray:
+    out = np.empty_like(rew, dtype=np.float64)
+    g = 0.0
+    for t in range(len(rew) - 1, -1, -1):
+        g = rew[t] + gamma * g
+        out[t] = g
+    return out
+
+
+# -- supervised learning -------------------------------------------------------------------------
+def _batches(n: int, batch_size: int, rng):
+    idx = rng.permutation(n)
+    for i in range(0, n, batch_size):
+        yield idx[i : i + batch_size]
+
+
+def bc_loss(policy, obs: np.ndarray, act: np.ndarray) -> float:
+    """Mean squared error between the policy's mean action and ``act`` (normalized obs in)."""
+    import torch
+
+    with torch.no_grad():
+        mean = _mean_action(policy, torch.as_tensor(obs))
+        return float(((mean - torch.as_tensor(act)) ** 2).mean())
+
+
+def _mean_action(policy, obs):
+    features = policy.extract_features(obs, policy.pi_features_extractor)
+    latent_pi = policy.mlp_extractor.forward_actor(features)
+    return policy.action_net(latent_pi)
+
+
+def fit_actor(policy, obs: np.ndarray, act: np.ndarray, epochs: int, batch_size: int,
+              lr: float, seed: int = 0) -> list[float]:
+    """BC: regress the actor's mean action on ``act``; returns the loss after each epoch."""
+    import torch
+
+    params = (list(policy.features_extractor.parameters())
+              + list(policy.pi_features_extractor.parameters())
+              + list(policy.mlp_extractor.policy_net.parameters())
+              + list(policy.action_net.parameters()))
+    params = list({id(p): p for p in params}.values())
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng(seed)
+    O, A = torch.as_tensor(obs), torch.as_tensor(act)
+    losses = []
+    policy.train()
+    for _ in range(epochs):
+        total = 0.0
+        for b in _batches(len(O), batch_size, rng):
+            loss = ((_mean_action(policy, O[b]) - A[b]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            total += float(loss.detach()) * len(b)
+        losses.append(total / len(O))
+    policy.eval()
+    return losses
+
+
+def fit_value(policy, obs: np.ndarray, returns: np.ndarray, epochs: int, batch_size: int,
+              lr: float, seed: int = 0) -> list[float]:
+    """Regress the value net on (normalized) Monte-Carlo returns; loss after each epoch."""
+    import torch
+
+    params = (list(policy.vf_features_extractor.parameters())
+              + list(policy.mlp_extractor.value_net.parameters())
+              + list(policy.value_net.parameters()))
+    params = list({id(p): p for p in params}.values())
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng(seed + 1)
+    O, G = torch.as_tensor(obs), torch.as_tensor(returns, dtype=torch.float32)
+    losses = []
+    policy.train()
+    for _ in range(epochs):
+        total = 0.0
+        for b in _batches(len(O), batch_size, rng):
+            features = policy.extract_features(O[b], policy.vf_features_extractor)
+            v = policy.value_net(policy.mlp_extractor.forward_critic(features)).squeeze(-1)
+            loss = ((v - G[b]) ** 2).mean()
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            total += float(loss.detach()) * len(b)
+        losses.append(total / len(O))
+    policy.eval()
+    return losses
+
+
+def set_log_std(policy, value: float) -> None:
+    import torch
+
+    with torch.no_grad():
+        policy.log_std.fill_(float(value))
+
+
+# -- the whole pass ------------------------------------------------------------------------------
+def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, seed: int = 0,
+             workers: int = 1, log=print) -> dict[str, Any]:
+    """BC (+ DAgger) of ``model.policy`` from ``icfg.teacher``; sets ``venv``'s statistics.
+
+    Returns the statistics recorded in the run's ``metrics.json`` under ``imitation``.
+    """
+    t0 = time.perf_counter()
+    policy = model.policy
+    gamma = float(getattr(model, "gamma", 0.99))
+    workers = icfg.workers or workers
+    base = seed + SEED_OFFSET
+    demos = rollouts(env_id, env_kwargs, icfg.teacher, range(base, base + icfg.episodes), workers)
+    teacher_success = float(np.mean([ep["success"] for ep in demos]))
+    log(f"imitation: {len(demos)} {icfg.teacher} demos, teacher success {teacher_success:.2f}, "
+        f"{sum(len(ep['rew']) for ep in demos)} steps ({time.perf_counter() - t0:.0f} s)")
+    fit_normalization(venv, demos, gamma)
+    bc_set = [ep for ep in demos if ep["success"]] if icfg.success_only else demos
+    if not bc_set:
+        log("imitation: no successful teacher episode; cloning all of them")
+        bc_set = demos
+    data_obs = [ep["obs"] for ep in bc_set]
+    data_act = [ep["act"] for ep in bc_set]
+    value_eps = list(demos)
+
+    def fit(round_: int) -> list[float]:
+        obs = _normalized(venv, np.concatenate(data_obs))
+        act = np.concatenate(data_act)
+        return fit_actor(policy, obs, act, icfg.epochs, icfg.batch_size, icfg.learning_rate,
+                         seed + round_)
+
+    losses = fit(0)
+    rounds: list[dict[str, Any]] = []
+    next_seed = base + icfg.episodes
+    for k in range(1, icfg.dagger_rounds + 1):
+        beta = icfg.dagger_beta**k
+        student = _student(policy, venv)
+        eps = rollouts(env_id, env_kwargs, icfg.teacher,
+                       range(next_seed, next_seed + icfg.dagger_episodes), workers,
+                       student=student, beta=beta, rng_seed=seed + k)
+        next_seed += icfg.dagger_episodes
+        data_obs.extend(ep["obs"] for ep in eps)
+        data_act.extend(ep["act"] for ep in eps)
+        value_eps.extend(eps)
+        rate = float(np.mean([ep["success"] for ep in eps]))
+        losses = fit(k)
+        rounds.append({"round": k, "beta": round(beta, 4), "episodes": len(eps),
+                       "steps": int(sum(len(ep["rew"]) for ep in eps)),
+                       "success_rate": rate, "bc_loss": round(losses[-1], 6)})
+        log(f"imitation: DAgger round {k} (beta {beta:.2f}): rollout success {rate:.2f}, "
+            f"BC loss {losses[-1]:.4f}, data {sum(len(o) for o in data_obs)} states")
+    value_losses: list[float] = []
+    if icfg.value_epochs:
+        obs = _normalized(venv, np.concatenate([ep["obs"] for ep in value_eps]))
+        ret = np.concatenate([_returns(_reward_scale(venv, ep["rew"]), gamma)
+                              for ep in value_eps])
+        value_losses = fit_value(policy, obs, ret, icfg.value_epochs, icfg.batch_size,
+                                 icfg.learning_rate, seed)
+    set_log_std(policy, icfg.log_std_init_after)
+    student_success = None
+    if icfg.eval_episodes:
+        sb = seed + STUDENT_SEED_OFFSET
+        checks = rollouts(env_id, env_kwargs, icfg.teacher, range(sb, sb + icfg.eval_episodes),
+                          workers, student=_student(policy, venv), beta=0.0, label=False)
+        student_success = float(np.mean([ep["success"] for ep in checks]))
+        log(f"imitation: student after BC: success {student_success:.2f} "
+            f"over {len(checks)} episodes")
+    # PPO's own optimizer is untouched (BC used its own Adam)
+    steps = sum(len(ep["rew"]) for ep in demos) + sum(r["steps"] for r in rounds)
+    steps += sum(len(ep["rew"]) for ep in checks) if icfg.eval_episodes else 0
+    return {
+        "teacher": icfg.teacher,
+        "config": icfg.as_dict(),
+        "demo_episodes": len(demos),
+        "demo_steps": int(sum(len(ep["rew"]) for ep in demos)),
+        "teacher_success_rate": teacher_success,
+        "bc_episodes": len(bc_set),
+        "bc_states": int(sum(len(o) for o in data_obs)),
+        "bc_loss": round(losses[-1], 6),
+        "bc_loss_curve": [round(x, 6) for x in losses],
+        "value_loss": round(value_losses[-1], 6) if value_losses else None,
+        "dagger": rounds,
+        "student_success_rate": student_success,
+        "student_eval_episodes": icfg.eval_episodes,
+        "log_std_after": icfg.log_std_init_after,
+        "env_steps": int(steps),
+        "wall_time_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def _student(policy, venv) -> _Student:
+    if venv is not None and getattr(venv, "norm_obs", False):
+        rms = venv.obs_rms
+        return _Student(policy, rms.mean.copy(), rms.var.copy(), venv.clip_obs, venv.epsilon)
+    return _Student(policy, 0.0, np.ones(1), np.inf, 0.0)
