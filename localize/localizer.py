@@ -37,6 +37,9 @@ DEFAULT_SELECT = "residual"
 # exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
 # line of action the rule only costs time (families on links with few joints)
 MAX_TIES = 64
+# bodies of lower rank have families of exact fits (DESIGN §3, observability): their ties lie
+# all over a curve of the surface, not along one line of action, and the rule does not apply
+TIE_RANK = 5
 
 
 @dataclass
@@ -464,6 +467,10 @@ class Localizer:
         # residuals this close to the best are exact ties (same wrench, other faces)
         return 1e-11 * max(stat, 1e-300) + 1e-15
 
+    def _weighed(self, n_tie: int, g0: int) -> int:
+        # ties the first-entry rule weighs: none in a family (its ties do not share a line)
+        return n_tie if self._rank[self.index.face_body[g0]] >= TIE_RANK else min(n_tie, 1)
+
     def _brute_force(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         r2 = np.empty(len(ix.face_body))
@@ -472,7 +479,7 @@ class Localizer:
         rs = r2[order]
         best = rs[0]
         band = self._band(stat)
-        n_tie = int(np.searchsorted(rs, best + band, side="right"))
+        n_tie = self._weighed(int(np.searchsorted(rs, best + band, side="right")), order[0])
         n_in = int(np.searchsorted(rs, self.region_threshold, side="right"))
         inside = order[:n_in]
         w = ix.area[inside] * np.exp(-0.5 * (rs[:n_in] - best))
@@ -485,7 +492,7 @@ class Localizer:
                 on = order[ix.face_body[order] == bsel]
                 if len(on):
                     k = int(np.searchsorted(r2[on], r2[on[0]] + band, side="right"))
-                    sel = on[:min(k, MAX_TIES)]
+                    sel = on[:min(self._weighed(k, on[0]), MAX_TIES)]
         listed = inside[: self.max_region] if region else inside[:0]
         need = np.unique(np.concatenate([top, listed] + ([sel] if sel is not None else [])))
         _, beta = self.solve_faces(need)
@@ -524,7 +531,7 @@ class Localizer:
         r2 = self._pool_r2[slots]
         beta = self._pool_beta[slots]
         best = r2[0]
-        n_tie = int(np.searchsorted(r2, best + band, side="right"))
+        n_tie = self._weighed(int(np.searchsorted(r2, best + band, side="right")), g[0])
         n_in = int(np.searchsorted(r2, thr, side="right"))
         top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
         cells = self._cells[:n_cells].copy()
@@ -581,7 +588,7 @@ class Localizer:
         search.branch_and_bound(
             self._Mr, self._t, self._perp2, self._rank, roots, ix.start, ix.end, ix.child,
             ix.depth, ix.corners, ix.ndirs, ix.ndir, ix.diag, ix.face_body, ix.tri, ix.dirs,
-            ix.nrm, self.kappa, k_min, k_min + MAX_TIES, self.region_threshold, band,
+            ix.nrm, self.kappa, k_min, k_min + MAX_TIES, TIE_RANK, self.region_threshold, band,
             want_region,
             self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
             self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
@@ -597,7 +604,7 @@ class Localizer:
             r0 = r2[on[0]]
             if not len(cb) or cb.min() > r0 + band:
                 k = int(np.searchsorted(r2[on], r0 + band, side="right"))
-                sel = on[:min(k, MAX_TIES)]
+                sel = on[:min(self._weighed(k, g[on[0]]), MAX_TIES)]
                 return g[sel], r2[sel], beta[sel], False
         self._search(ix.roots[b:b + 1], 1, False, band)
         n_emit = int(self._counters[0])
@@ -607,7 +614,7 @@ class Localizer:
         slots = self._emit[:n_emit]
         rs = self._pool_r2[slots]
         k = int(np.searchsorted(rs, rs[0] + band, side="right"))
-        slots = slots[:min(k, MAX_TIES)]
+        slots = slots[:min(self._weighed(k, self._pool_face[slots[0]]), MAX_TIES)]
         return (self._pool_face[slots].copy(), self._pool_r2[slots].copy(),
                 self._pool_beta[slots].copy(), True)
 

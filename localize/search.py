@@ -283,21 +283,28 @@ def _pop(hk, hd, hi, size):
 
 
 @njit(cache=True)
-def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, An, x, norms, res, w, pas,
-              blk, idx, Lm, y, z):
+def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, An, x, norms, res, w,
+              pas, blk, idx, Lm, y, z):
+    """A node's bound, its NNLS part rounded *down* to a multiple of ``quant`` (> 0): still a
+    lower bound, and nodes that all fit exactly (families of ties on links with few joints)
+    get bit-equal keys, so that the deeper-first tie rule dives instead of sweeping the whole
+    family level by level in the order of rounding noise."""
     r = rank[b]
     if r == 0:
         return perp2[b]
     Ab = An[:, :r]
     nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, Ab)
-    return nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z) + perp2[b]
+    v = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z)
+    if quant > 0.0:
+        v = np.floor(v / quant) * quant
+    return v + perp2[b]
 
 
 @njit(cache=True)
 def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corners, ndirs,
-                     ndir, diag, face_body, tri, dirs, nrm, kappa, k_min, tie_cap, region_thr,
-                     band_rel, want_region, region_res, max_region, region_solves, hk, hd, hi,
-                     pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters):
+                     ndir, diag, face_body, tri, dirs, nrm, kappa, k_min, tie_cap, tie_rank,
+                     region_thr, band_rel, want_region, region_res, max_region, region_solves,
+                     hk, hd, hi, pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters):
     """Best-first branch and bound over the global node and face arrays, in two phases.
 
     roots (k,) root nodes to search (any subset of bodies); start/end (N,) global face ranges;
@@ -306,8 +313,11 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     (P, ncol): every face evaluated; emit (E,) pool slots of faces popped.
 
     Exact phase: pop until ``k_min`` faces are out and the next key exceeds best +
-    ``band_rel`` (or ``tie_cap`` faces are out: families of exact ties on links with few
-    joints can hold thousands of faces; the rest of the tie is left to the region). Faces
+    ``band_rel`` (or ``tie_cap`` faces are out: ties along one line of action are a handful
+    of faces, but families of exact ties on links with few joints can hold thousands; the
+    rest of a tie is left to the region). When the best face's body has rank below
+    ``tie_rank`` (a family: ties all over a curve of the surface, no line of action to
+    order them) no ties beyond ``k_min`` are collected. Faces
     enter the heap keyed by their exact residual and nodes by a certified lower bound, so
     these faces are the brute-force top k in exact order, ties included.
     Without ``want_region`` the search stops there (COMPLETE).
@@ -325,6 +335,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     soft = kappa > 0.0
     ncol_face = 3 * m * (2 if soft else 1)
     ncol = max(ncol_face, 8 * ndirs.shape[1] + (6 if soft else 0))
+    quant = 0.5 * band_rel
     An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
     x = np.zeros(ncol)
     H = hk.shape[0]
@@ -346,8 +357,8 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     for i in range(roots.shape[0]):
         nd = roots[i]
         b = face_body[start[nd]]
-        key = _node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft, An, x,
-                        norms, res, w, pas, blk, idx, Lm, y, z)
+        key = _node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft, quant,
+                        An, x, norms, res, w, pas, blk, idx, Lm, y, z)
         if rank[b] > 0:
             solves += 1
         size = _push(hk, hd, hi, size, key, depth[nd], nd)
@@ -376,6 +387,8 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
             n_emit += 1
             if n_emit == 1:
                 best = key
+                if rank[face_body[pool_face[slot]]] < tie_rank:
+                    tie_cap = k_min
             if key <= region_thr:
                 n_region += 1
             continue
@@ -421,7 +434,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
             for c in range(2):
                 ch = child[nd, c]
                 val = _node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch], ndir[ch], soft,
-                                An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+                                quant, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
                 if r > 0:
                     solves += 1
                 # a child's bound can only tighten its parent's: keep the larger (rounding)
