@@ -144,3 +144,16 @@ def test_train_with_imitation_end_to_end(tmp_path):
     assert bc.learning_rate == pytest.approx(1e-4)
     saved = cfgmod.load(out / "config.yaml", "ppo", ENV)
     assert saved.imitation.teacher == "retreat_oracle"
+
+
+def test_privileged_teacher_sees_the_oracle_while_the_student_sees_zeros():
+    (ep,) = immod.rollouts(ENV, {"localization": "none"}, "retreat_oracle", [100],
+                           teacher_localization="oracle")
+    env = trainmod.make_env(ENV, {"localization": "none"})
+    layout = env.unwrapped.layout
+    env.close()
+    assert not ep["obs"][:, layout["link"]].any()  # the student's observations: no contact
+    # the teacher retreated along the oracle contact (blind, it would stand still)
+    assert np.abs(ep["act"][:10]).max() > 0.05
+    with pytest.raises(cfgmod.ConfigError, match="teacher_localization"):
+        cfgmod.resolve({"imitation": {"teacher_localization": "psychic"}}, "ppo", ENV)

@@ -7,7 +7,9 @@ policy of a PPO run:
 1. **Demonstrations**: ``episodes`` teacher episodes in the training env (same env kwargs, so
    the same localization: under ``"none"`` the teacher sees zeros for the contact too). The
    teacher is stepped along with each episode from ``reset(info)``; every observation is
-   labelled with the teacher's action. Seeds ``seed + 20000 + i`` (training uses ``seed``,
+   labelled with the teacher's action. ``teacher_localization`` makes the teacher privileged:
+   it sees the observations of a shadow env with that localization (e.g. ``"oracle"``) stepped
+   in lockstep with the same actions, while the student learns from its own env's. Seeds ``seed + 20000 + i`` (training uses ``seed``,
    evaluation ``seed + 10000``).
 2. **Normalization**: the run's ``VecNormalize`` statistics (observation mean/variance and the
    discounted-return variance that scales rewards) are computed from the demonstrations, so the
@@ -43,6 +45,7 @@ import numpy as np
 
 from touchloc.training.config import ConfigError
 
+LOCALIZATIONS = ("estimate", "oracle", "none")
 SEED_OFFSET = 20_000  # demo and DAgger episode seeds: seed + SEED_OFFSET + i
 STUDENT_SEED_OFFSET = 30_000  # the student's check after BC
 
@@ -56,6 +59,9 @@ class ImitationConfig:
     """The ``imitation:`` section of a training config (every key optional but ``teacher``)."""
 
     teacher: str = "retreat_localized"
+    # what the teacher observes: None = the training env's observation; "oracle" etc.: a
+    # privileged teacher fed by a shadow env with that localization, stepped in lockstep
+    teacher_localization: str | None = None
     episodes: int = 50  # teacher demonstrations
     epochs: int = 30  # BC epochs over the data set (each round)
     batch_size: int = 256
@@ -107,6 +113,9 @@ def parse_config(raw: Any, where: str = "<config>") -> ImitationConfig | None:
         try:
             if f.name == "teacher":
                 value = str(value)
+            elif f.name == "teacher_localization":
+                if value is not None and value not in LOCALIZATIONS:
+                    raise ValueError(f"null or one of {', '.join(LOCALIZATIONS)}")
             elif f.name == "finetune":
                 if value is None:
                     value = {}
@@ -160,13 +169,24 @@ class _Student:
 
 
 def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
-             label: bool = True) -> dict[str, Any]:
-    """One episode; the executed action is the teacher's with probability beta per step."""
+             label: bool = True, shadow=None) -> dict[str, Any]:
+    """One episode; the executed action is the teacher's with probability beta per step.
+
+    ``shadow``: an env of the same id and seed with another localization, stepped with the same
+    actions; the teacher sees its observations (a privileged teacher), the student ``env``'s.
+    The physics does not depend on the localization, so both must stay in lockstep (checked).
+    """
     obs, info = env.reset(seed=int(seed))
+    t_obs = obs
+    if shadow is not None:
+        t_obs, t_info = shadow.reset(seed=int(seed))
+        q = env.unwrapped.layout["q"]
+        _lockstep(obs, t_obs, q, seed, 0)
+        info = t_info
     teacher.reset(info)
     O, A, R = [], [], []
     while True:
-        a_teacher = teacher.act(obs) if label or student is None else None
+        a_teacher = teacher.act(t_obs) if label or student is None else None
         if student is None or (beta > 0 and rng.random() < beta):
             a = a_teacher
         else:
@@ -175,6 +195,9 @@ def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
         if a_teacher is not None:
             A.append(np.asarray(a_teacher, np.float32))
         obs, r, term, trunc, info = env.step(a)
+        if shadow is not None:
+            t_obs, *_ = shadow.step(a)
+            _lockstep(obs, t_obs, q, seed, len(R) + 1)
         R.append(float(r))
         if term or trunc:
             break
@@ -187,9 +210,16 @@ def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
     }
 
 
+def _lockstep(obs: np.ndarray, t_obs: np.ndarray, q: slice, seed: int, step: int) -> None:
+    if not np.allclose(obs[q], t_obs[q], atol=1e-5):
+        raise RuntimeError(f"privileged teacher: the shadow env left lockstep (seed {seed}, "
+                           f"step {step}); its physics must not depend on the localization")
+
+
 def _run_episodes(env_id: str, env_kwargs: dict, teacher_name: str, seeds: list[int],
                   student=None, beta: float = 1.0, rng_seed: int = 0,
-                  label: bool = True) -> list[dict[str, Any]]:
+                  label: bool = True, teacher_localization: str | None = None
+                  ) -> list[dict[str, Any]]:
     """Episodes on one fresh env (module-level: the rollout workers call it)."""
     import torch
 
@@ -198,29 +228,38 @@ def _run_episodes(env_id: str, env_kwargs: dict, teacher_name: str, seeds: list[
 
     torch.set_num_threads(1)
     env = make_env(env_id, env_kwargs)
+    shadow = None
+    own = env_kwargs.get("localization", env.unwrapped.localization)
+    if teacher_localization is not None and teacher_localization != own and label:
+        shadow = make_env(env_id, {**env_kwargs, "localization": teacher_localization})
     try:
         teacher = make_baseline(teacher_name, env.unwrapped.robot_info)
         rng = np.random.default_rng(rng_seed)
-        return [_episode(env, teacher, s, student, beta, rng, label) for s in seeds]
+        return [_episode(env, teacher, s, student, beta, rng, label, shadow) for s in seeds]
     finally:
         env.close()
+        if shadow is not None:
+            shadow.close()
 
 
 def rollouts(env_id: str, env_kwargs: dict, teacher: str, seeds: list[int], workers: int = 1,
              student=None, beta: float = 1.0, rng_seed: int = 0,
-             label: bool = True) -> list[dict[str, Any]]:
+             label: bool = True, teacher_localization: str | None = None
+             ) -> list[dict[str, Any]]:
     """Episodes for ``seeds`` (in order), split over ``workers`` processes when > 1."""
     seeds = list(seeds)
     workers = max(1, min(workers, len(seeds)))
     if workers == 1:
-        return _run_episodes(env_id, env_kwargs, teacher, seeds, student, beta, rng_seed, label)
+        return _run_episodes(env_id, env_kwargs, teacher, seeds, student, beta, rng_seed, label,
+                             teacher_localization)
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     chunks = [seeds[i::workers] for i in range(workers)]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver")) as pool:
         futures = [pool.submit(_run_episodes, env_id, env_kwargs, teacher, c, student, beta,
-                               rng_seed + i, label) for i, c in enumerate(chunks)]
+                               rng_seed + i, label, teacher_localization)
+                   for i, c in enumerate(chunks)]
         parts = [f.result() for f in futures]
     by_seed = {ep["seed"]: ep for part in parts for ep in part}
     return [by_seed[s] for s in seeds]
@@ -372,7 +411,9 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
     gamma = float(getattr(model, "gamma", 0.99))
     workers = icfg.workers or workers
     base = seed + SEED_OFFSET
-    demos = rollouts(env_id, env_kwargs, icfg.teacher, range(base, base + icfg.episodes), workers)
+    tloc = icfg.teacher_localization
+    demos = rollouts(env_id, env_kwargs, icfg.teacher, range(base, base + icfg.episodes), workers,
+                     teacher_localization=tloc)
     teacher_success = float(np.mean([ep["success"] for ep in demos]))
     log(f"imitation: {len(demos)} {icfg.teacher} demos, teacher success {teacher_success:.2f}, "
         f"{sum(len(ep['rew']) for ep in demos)} steps ({time.perf_counter() - t0:.0f} s)")
@@ -399,7 +440,8 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
         student = _student(policy, venv)
         eps = rollouts(env_id, env_kwargs, icfg.teacher,
                        range(next_seed, next_seed + icfg.dagger_episodes), workers,
-                       student=student, beta=beta, rng_seed=seed + k)
+                       student=student, beta=beta, rng_seed=seed + k,
+                       teacher_localization=tloc)
         next_seed += icfg.dagger_episodes
         data_obs.extend(ep["obs"] for ep in eps)
         data_act.extend(ep["act"] for ep in eps)
@@ -432,6 +474,7 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
     steps += sum(len(ep["rew"]) for ep in checks) if icfg.eval_episodes else 0
     return {
         "teacher": icfg.teacher,
+        "teacher_localization": tloc or env_kwargs.get("localization", "estimate"),
         "config": icfg.as_dict(),
         "demo_episodes": len(demos),
         "demo_steps": int(sum(len(ep["rew"]) for ep in demos)),
