@@ -18,6 +18,7 @@ would drive a real robot.
 
 from __future__ import annotations
 
+import time
 from typing import Any, Protocol
 
 import numpy as np
@@ -67,6 +68,13 @@ def _configs_clear(Q, chain, roots, points, centres, radii2, stop_at_first):
     return out
 
 
+def _path_time(path: list[np.ndarray]) -> float:
+    """Length of a joint-space polyline in the max norm (rad): its duration at a fixed speed
+    of the limiting joint."""
+    P = np.asarray(path)
+    return float(np.abs(np.diff(P, axis=0)).max(axis=1).sum())
+
+
 class Policy(Protocol):
     """Anything that can drive a recovery env (a baseline, or later an SB3 model adapter)."""
 
@@ -95,12 +103,13 @@ class Baseline:
         return {k: o[s] for k, s in self.robot.layout.items()}
 
     def toward(self, q: np.ndarray, target: np.ndarray, speed: float = 1.0,
-               gain: float = 3.0) -> np.ndarray:
-        """Action moving straight (in joint space) to ``target``, slowing near it."""
+               gain: float = 3.0, brake: bool = True) -> np.ndarray:
+        """Action moving straight (in joint space) to ``target`` at ``speed`` (fraction of
+        the speed limit of the joint that limits it), slowing near it if ``brake``."""
         v = gain * (target - q)  # rad/s
         vmax = speed * self.robot.max_speed
         scale = np.max(np.abs(v) / vmax)
-        if scale > 1.0:
+        if scale > 1.0 or (not brake and scale > 0.0):
             v = v / scale
         return np.clip(v / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
 
@@ -157,11 +166,16 @@ class RetreatLocalized(Baseline):
 
     def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.05,
                  retreat_distance: float = 0.05, retreat_speed: float = 0.15,
-                 points_per_body: int = 48, seed: int = 0) -> None:
+                 follow_speed: float = 0.9, plans: int = 4, points_per_body: int = 48,
+                 seed: int = 0) -> None:
         self.radius = float(radius)
         self.margin = float(margin)
         self.retreat_distance = float(retreat_distance)
         self.retreat_speed = float(retreat_speed)
+        self.follow_speed = float(follow_speed)
+        self.plans = int(plans)
+        self.near_speed = 0.6
+        self.slow_within = 0.03  # m beyond the margin
         self.model = robot_model(robot.urdf, "collision")
         self.chain = self.model.chain
         self.seed = seed
@@ -180,7 +194,9 @@ class RetreatLocalized(Baseline):
 
     def reset(self, info: dict[str, Any] | None = None) -> None:
         super().reset(info)
-        self.balls: list[tuple[np.ndarray, float]] = []  # (centre (3,) m, radius m)
+        # (contact point (3,) m, outward normal (3,), radius m): a ball tangent there
+        self.balls: list[tuple[np.ndarray, np.ndarray, float]] = []
+        self.stats: dict[str, Any] = {}
         self.mode = "nominal"
         self.path: list[np.ndarray] = []
         self.contact: tuple[int, np.ndarray, np.ndarray, float] | None = None
@@ -194,9 +210,12 @@ class RetreatLocalized(Baseline):
         W = X[:, :, :3, :3] @ self.points_T + X[:, :, :3, 3:]  # (C, B, 3, P)
         return W.transpose(0, 1, 3, 2).reshape(len(Q), -1, 3)
 
-    def _clear(self, Q: np.ndarray, shrink: float, stop_at_first: bool) -> np.ndarray:
-        centres = np.array([c for c, _ in self.balls], float).reshape(-1, 3)
-        radii2 = np.array([(shrink * r + self.margin) ** 2 for _, r in self.balls], float)
+    def _clear(self, Q: np.ndarray, shrink: float, stop_at_first: bool,
+               extra: float = 0.0) -> np.ndarray:
+        # a shrunk ball stays tangent to the surface at the contact point
+        centres = np.array([p + shrink * r * n for p, n, r in self.balls], float).reshape(-1, 3)
+        radii2 = np.array([(shrink * r + self.margin + extra) ** 2 for _, _, r in self.balls],
+                          float)
         return _configs_clear(np.ascontiguousarray(Q, dtype=float), self._chain_arrays,
                               self._roots_arr, self.points_T, centres, radii2, stop_at_first)
 
@@ -214,42 +233,138 @@ class RetreatLocalized(Baseline):
         return bool(self._clear(Q, shrink, stop_at_first=True).all())
 
     def _plan(self, q: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
-        """Waypoints from q to goal clearing the balls: straight, else one or two via points
-        sampled around the straight path (shortest found); shrinks the balls if needed."""
+        """Waypoints from q to goal clearing the balls: the straight segment if it is free,
+        else RRT-Connect in joint space (inside the limits, around the box spanned by q and
+        the goal) followed by shortcutting; the balls shrink if no path is found."""
+        self.stats = {"shrink": None, "nodes": 0, "waypoints": 0}
         for shrink in (1.0, 0.75, 0.5, 0.25):
             if self._segment_free(q, goal, shrink):
+                self.stats.update(shrink=shrink, waypoints=1)
                 return [goal]
-            for sigma in (0.3, 0.6, 1.0, 1.5):
-                n = 64
-                s = self.rng.uniform(0.1, 0.9, (n, 1))
-                V = np.clip(q + s * (goal - q) + self.rng.normal(0.0, sigma, (n, len(q))),
-                            self.lo, self.hi)
-                V = V[self._free(V, shrink)]
-                # shortest first: the first feasible one is the best of this batch
-                L = np.linalg.norm(V - q, axis=1) + np.linalg.norm(goal - V, axis=1)
-                V = V[np.argsort(L)]
-                for v in V[:24]:
-                    if self._segment_free(q, v, shrink) and self._segment_free(v, goal, shrink):
-                        return [v, goal]
-                # two via points: first retreat-side, then around
-                for v in V[:16]:
-                    if not self._segment_free(q, v, shrink):
-                        continue
-                    W = np.clip(v + 0.5 * (goal - v) + self.rng.normal(0.0, sigma, (16, len(q))),
-                                self.lo, self.hi)
-                    for w in W[self._free(W, shrink)]:
-                        if self._segment_free(v, w, shrink) and self._segment_free(w, goal, shrink):
-                            return [v, w, goal]
+            # the ends may lie inside a ball's margin (the arm just left the contact; the
+            # ball over-approximates the obstacle near the goal): leave / enter them through
+            # the nearest free configuration, unchecked
+            a, b = self._escape(q, shrink), self._escape(goal, shrink)
+            if a is None or b is None:
+                continue
+            # RRT paths wander: keep the shortest of a few, each shortcut
+            best, best_len = None, np.inf
+            for _ in range(self.plans):
+                path = self._rrt_connect(a, b, shrink)
+                if path is None:
+                    break  # a failure here is not luck: shrink instead
+                path = self._shortcut(path, shrink)
+                length = _path_time(path)
+                if length < best_len:
+                    best, best_len = path, length
+            if best is not None:
+                path = ([q] if a is not q else []) + best + ([goal] if b is not goal else [])
+                self.stats.update(shrink=shrink, waypoints=len(path) - 1,
+                                  length=round(float(best_len), 2))
+                return path[1:]
         return [goal]
+
+    def _escape(self, q: np.ndarray, shrink: float) -> np.ndarray | None:
+        """q if it is free, else the free configuration nearest to it among random ones at
+        growing joint-space distances (None if there is none within 0.4 rad)."""
+        if self._free(q[None], shrink)[0]:
+            return q
+        for rho in (0.05, 0.1, 0.2, 0.4):
+            V = np.clip(q + self.rng.uniform(-rho, rho, (64, len(q))), self.lo, self.hi)
+            V = V[self._free(V, shrink)]
+            if len(V):
+                return V[np.argmin(np.abs(V - q).max(axis=1))]
+        return None
+
+    def _rrt_connect(self, a: np.ndarray, b: np.ndarray, shrink: float,
+                     max_nodes: int = 3000, step: float = 0.2) -> list[np.ndarray] | None:
+        """Bidirectional RRT (Kuffner & LaValle 2000) between a and b; the path (list of
+        configurations from a to b) or None. Samples a box around a and b widened by 1 rad."""
+        n = len(a)
+        lo = np.maximum(np.minimum(a, b) - 1.0, self.lo)
+        hi = np.minimum(np.maximum(a, b) + 1.0, self.hi)
+        trees = [(np.empty((max_nodes, n)), np.empty(max_nodes, np.int64), [1]),
+                 (np.empty((max_nodes, n)), np.empty(max_nodes, np.int64), [1])]
+        for (V, P, _), root in zip(trees, (a, b)):
+            V[0], P[0] = root, -1
+        rng = self.rng
+
+        def extend(tree, target):
+            V, P, size = tree
+            k = int(np.argmin(np.abs(V[:size[0]] - target).max(axis=1)))
+            d = target - V[k]
+            dist = np.abs(d).max()
+            new = target if dist <= step else V[k] + d * (step / dist)
+            if size[0] >= max_nodes or not self._segment_free(V[k], new, shrink):
+                return -1, False
+            V[size[0]], P[size[0]] = new, k
+            size[0] += 1
+            return size[0] - 1, dist <= step
+
+        def branch(tree, k):
+            V, P, _ = tree
+            out = []
+            while k >= 0:
+                out.append(V[k].copy())
+                k = P[k]
+            return out
+
+        for it in range(max_nodes):
+            x = lo + rng.random(n) * (hi - lo)
+            k, _ = extend(trees[0], x)
+            if k >= 0:
+                target = trees[0][0][k]
+                while True:  # connect: greedy steps of the other tree to the new node
+                    j, reached = extend(trees[1], target)
+                    if j < 0:
+                        break
+                    if reached:
+                        pa, pb = branch(trees[0], k), branch(trees[1], j)
+                        path = pa[::-1] + pb[1:]
+                        if it % 2:  # trees swapped: trees[0] grew from b
+                            path = path[::-1]
+                        self.stats["nodes"] = trees[0][2][0] + trees[1][2][0]
+                        return path
+            trees.reverse()
+        self.stats["nodes"] = trees[0][2][0] + trees[1][2][0]
+        return None
+
+    def _shortcut(self, path: list[np.ndarray], shrink: float,
+                  tries: int = 150) -> list[np.ndarray]:
+        """Greedy then random shortcutting of a collision-free path (same endpoints)."""
+        out = [path[0]]
+        i = 0
+        while i < len(path) - 1:  # from each kept node, jump to the farthest visible one
+            j = len(path) - 1
+            while j > i + 1 and not self._segment_free(path[i], path[j], shrink):
+                j -= 1
+            out.append(path[j])
+            i = j
+        path = out
+        for _ in range(tries):
+            if len(path) < 3:
+                break
+            i, j = sorted(self.rng.choice(len(path), 2, replace=False))
+            if j - i < 2:
+                continue
+            s, t = self.rng.random(2)
+            a = path[i] + s * (path[i + 1] - path[i])
+            b = path[j - 1] + t * (path[j] - path[j - 1])
+            if self._segment_free(a, b, shrink):
+                path = path[:i + 1] + [a, b] + path[j:]
+        return path
 
     # -- policy ----------------------------------------------------------------------------
     def _remember(self, o: dict[str, np.ndarray]) -> None:
         body = int(np.argmax(o["link"])) if o["link"].max() > 0.5 else -1
         if body < 0 or not np.any(o["n_W"]):
             return
+        force = float(o["force"][0])
+        if self.contact is not None and force < self.contact[3]:
+            return  # keep the estimate of this contact made at the largest force: best SNR
         p_W, n_W = o["p_W"].copy(), o["n_W"] / max(np.linalg.norm(o["n_W"]), 1e-9)
         X = forward_kinematics(self.chain, o["q"])[self.roots[body]]
-        self.contact = (body, p_W, n_W, float(o["force"][0]))
+        self.contact = (body, p_W, n_W, force)
         self.p_B = X[:3, :3].T @ (p_W - X[:3, 3])
         self.p_start = p_W
 
@@ -259,6 +374,7 @@ class RetreatLocalized(Baseline):
         if o["detected"][0]:
             if self.mode != "retreat":
                 self.mode = "retreat"
+                self.quiet = 0
                 self.contact = None
             self._remember(o)
         if self.mode == "retreat":
@@ -269,23 +385,32 @@ class RetreatLocalized(Baseline):
             R, t = X[self.roots[body], :3, :3], X[self.roots[body], :3, 3]
             p_now = R @ self.p_B + t
             backed = float(-(p_now - p0) @ n_W)
-            if not o["detected"][0] and backed >= self.retreat_distance:
-                c = p0 + self.radius * n_W
-                self.balls.append((c, self.radius))
+            self.quiet = 0 if o["detected"][0] else self.quiet + 1
+            # done when backed off far enough, or free for a while (a joint limit may stop
+            # the retreat short of the distance)
+            if self.quiet and (backed >= self.retreat_distance or self.quiet > 25):
+                self.balls.append((p0, n_W, self.radius))
+                t0 = time.perf_counter()
                 self.path = self._plan(q, goal)
+                self.stats["plan_ms"] = round(1e3 * (time.perf_counter() - t0), 1)
                 self.mode = "follow"
             else:
                 J = point_jacobian(self.chain, X, self.body_links[body], p_now)
                 lam = 0.05
                 v = -self.retreat_speed * n_W
                 qd = J.T @ np.linalg.solve(J @ J.T + lam**2 * np.eye(3), v)
+                # never drive a joint that is near its limit further into it
+                qd[((q < self.lo + 0.1) & (qd < 0)) | ((q > self.hi - 0.1) & (qd > 0))] = 0.0
                 return np.clip(qd / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
         if self.mode == "follow" and self.path:
-            target = self.path[0]
-            if len(self.path) > 1 and np.abs(target - q).max() < 0.08:
+            while len(self.path) > 1 and np.abs(self.path[0] - q).max() < 0.1:
                 self.path.pop(0)
-                target = self.path[0]
-            return self.toward(q, target, speed=0.5)
+            # via points are passed at full speed, except near what was touched (the ball
+            # only approximates the obstacle); only the last one is braked for
+            near = self.balls and not self._clear(q[None], 1.0, True, extra=self.slow_within)[0]
+            return self.toward(q, self.path[0],
+                               speed=self.near_speed if near else self.follow_speed,
+                               brake=len(self.path) == 1)
         return self.toward(q, goal, speed=0.75)
 
 
