@@ -48,6 +48,18 @@ def test_bc_reduces_action_error_on_held_out_demo_states():
         venv.close()
     assert losses[-1] < 0.5 * losses[0]
     assert after < 0.5 * before, (before, after)
+    # the labels are the teacher's actions on the recorded observation stream: a fresh
+    # teacher fed the same stream reproduces them
+    from touchloc.training.baselines import make_baseline
+
+    env = trainmod.make_env(ENV, {"localization": "oracle"})
+    teacher = make_baseline("retreat_oracle", env.unwrapped.robot_info)
+    env.close()
+    for ep in eps[:2]:
+        teacher.reset({"q_start": ep["q_start"]})
+        replay = np.stack([teacher.act(o) for o in ep["obs"]])
+        assert np.allclose(replay, ep["act"], atol=1e-6)
+    assert len({tuple(o[:3]) for o in eps[0]["obs"]}) > len(eps[0]["obs"]) // 2  # it moved
     # the student acts with the regressed mean, inside the action box
     student = immod._student(model.policy, venv)
     a = student(raw[0].astype(np.float32))

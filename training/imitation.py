@@ -9,8 +9,8 @@ policy of a PPO run:
    teacher is stepped along with each episode from ``reset(info)``; every observation is
    labelled with the teacher's action. ``teacher_localization`` makes the teacher privileged:
    it sees the observations of a shadow env with that localization (e.g. ``"oracle"``) stepped
-   in lockstep with the same actions, while the student learns from its own env's. Seeds ``seed + 20000 + i`` (training uses ``seed``,
-   evaluation ``seed + 10000``).
+   in lockstep with the same actions, while the student learns from its own env's. Seeds
+   ``seed + 20000 + i`` (training uses ``seed``, evaluation ``seed + 10000``).
 2. **Normalization**: the run's ``VecNormalize`` statistics (observation mean/variance and the
    discounted-return variance that scales rewards) are computed from the demonstrations, so the
    network is trained on exactly the inputs PPO will feed it; PPO keeps updating them from there.
@@ -184,6 +184,7 @@ def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
         _lockstep(obs, t_obs, q, seed, 0)
         info = t_info
     teacher.reset(info)
+    q_start = info.get("q_start")
     O, A, R = [], [], []
     while True:
         a_teacher = teacher.act(t_obs) if label or student is None else None
@@ -195,6 +196,7 @@ def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
         if a_teacher is not None:
             A.append(np.asarray(a_teacher, np.float32))
         obs, r, term, trunc, info = env.step(a)
+        t_obs = obs
         if shadow is not None:
             t_obs, *_ = shadow.step(a)
             _lockstep(obs, t_obs, q, seed, len(R) + 1)
@@ -207,6 +209,7 @@ def _episode(env, teacher, seed: int, student=None, beta: float = 1.0, rng=None,
         "rew": np.asarray(R, np.float64),
         "success": bool(info.get("is_success", False)),
         "seed": int(seed),
+        "q_start": np.asarray(q_start, float),
     }
 
 
