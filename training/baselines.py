@@ -29,11 +29,36 @@ from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
 
 
+def control_points(triangles: np.ndarray, spacing: float, rng: np.random.Generator,
+                   max_points: int = 256, samples: int = 4000) -> tuple[np.ndarray, float]:
+    """Points covering a surface: farthest-point samples of ``triangles`` (F, 3, 3) m until
+    every one of ``samples`` area-weighted surface samples is within ``spacing`` m of one (or
+    ``max_points`` are taken). Returns the points (P, 3) and the covering radius (m) reached:
+    a ball cleared by a point by more than that radius is cleared by the whole surface (up to
+    the sampling)."""
+    T = np.asarray(triangles, float)
+    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    f = rng.choice(len(T), samples, p=area / area.sum())
+    u, v = rng.random((2, samples))
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    S = T[f, 0] + u[:, None] * (T[f, 1] - T[f, 0]) + v[:, None] * (T[f, 2] - T[f, 0])
+    S = np.vstack([T.reshape(-1, 3), S])  # the corners too: extremes of the surface
+    chosen = [0]
+    d = np.linalg.norm(S - S[0], axis=1)
+    while len(chosen) < max_points and d.max() > spacing:
+        k = int(np.argmax(d))
+        chosen.append(k)
+        d = np.minimum(d, np.linalg.norm(S - S[k], axis=1))
+    return S[chosen], float(d.max())
+
+
 @njit(cache=True)
-def _configs_clear(Q, chain, roots, points, centres, radii2, stop_at_first):
+def _configs_clear(Q, chain, roots, points, cover, centres, radii, stop_at_first):
     """For configurations Q (C, n): does every control point ``points`` (nb, 3, P) (body
-    frames) clear every ball (centres (m, 3) m, squared radii (m,) m²)? Returns (C,) bool;
-    with ``stop_at_first`` it stops at the first blocked configuration (the rest False)."""
+    frames), grown by its body's covering radius ``cover`` (nb,) m, clear every ball (centres
+    (m, 3) m, radii (m,) m)? Returns (C,) bool; with ``stop_at_first`` it stops at the first
+    blocked configuration (the rest False)."""
     X_PJ, joint_type, axis_J, q_index, parent, child_of_joint, ancestors = chain
     nb, _, P = points.shape
     X = np.empty((nb, 4, 4))
@@ -55,7 +80,8 @@ def _configs_clear(Q, chain, roots, points, centres, radii2, stop_at_first):
                     d0 = w0 - centres[m, 0]
                     d1 = w1 - centres[m, 1]
                     d2 = w2 - centres[m, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 <= radii2[m]:
+                    r = radii[m] + cover[b]
+                    if d0 * d0 + d1 * d1 + d2 * d2 <= r * r:
                         ok = False
                         break
                 if not ok:
@@ -164,10 +190,10 @@ class RetreatLocalized(Baseline):
     from the ball; ``retreat_distance``: m the contact point backs off before planning.
     """
 
-    def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.05,
+    def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.03,
                  retreat_distance: float = 0.05, retreat_speed: float = 0.15,
-                 follow_speed: float = 0.9, plans: int = 4, points_per_body: int = 48,
-                 seed: int = 0) -> None:
+                 follow_speed: float = 0.9, plans: int = 4, point_spacing: float = 0.02,
+                 max_points: int = 192, seed: int = 0) -> None:
         self.radius = float(radius)
         self.margin = float(margin)
         self.retreat_distance = float(retreat_distance)
@@ -182,11 +208,15 @@ class RetreatLocalized(Baseline):
         rng = np.random.default_rng(seed)
         # control points on each body's surface, in the body frame
         self.roots = [b.root for b in self.model.bodies]
-        pts = []
+        pts, cover = [], []
         for b in self.model.bodies:
-            v = np.unique(b.triangles.reshape(-1, 3).round(6), axis=0)
-            pts.append(v[rng.choice(len(v), points_per_body, replace=len(v) < points_per_body)])
+            p, c = control_points(b.triangles, point_spacing, rng, max_points=max_points)
+            pts.append(p)
+            cover.append(c)
+        P = max(len(p) for p in pts)  # pad with repeats: one array for the compiled check
+        pts = [np.vstack([p, np.repeat(p[:1], P - len(p), axis=0)]) for p in pts]
         self.points_T = np.ascontiguousarray(np.stack(pts).transpose(0, 2, 1))  # (B, 3, P)
+        self.cover = np.asarray(cover, float)
         self._chain_arrays = self.chain.arrays()
         self._roots_arr = np.asarray(self.roots, dtype=np.int64)
         self.body_links = [self.chain.link_index(b.name) for b in self.model.bodies]
@@ -214,10 +244,10 @@ class RetreatLocalized(Baseline):
                extra: float = 0.0) -> np.ndarray:
         # a shrunk ball stays tangent to the surface at the contact point
         centres = np.array([p + shrink * r * n for p, n, r in self.balls], float).reshape(-1, 3)
-        radii2 = np.array([(shrink * r + self.margin + extra) ** 2 for _, _, r in self.balls],
-                          float)
+        radii = np.array([shrink * r + self.margin + extra for _, _, r in self.balls], float)
         return _configs_clear(np.ascontiguousarray(Q, dtype=float), self._chain_arrays,
-                              self._roots_arr, self.points_T, centres, radii2, stop_at_first)
+                              self._roots_arr, self.points_T, self.cover, centres, radii,
+                              stop_at_first)
 
     def _free(self, Q: np.ndarray, shrink: float = 1.0) -> np.ndarray:
         """(C,) bool: every control point clears every ball by the margin."""
