@@ -377,6 +377,8 @@ class Localizer:
             self._cells = np.zeros(self.max_region + 1, dtype=np.int64)
             self._cell_key = np.zeros(self.max_region + 1)
             self._counters = np.zeros(8, dtype=np.int64)
+            self._act = np.zeros((len(ix.start), 6), dtype=np.int64)
+            self._nact = np.zeros(len(ix.start), dtype=np.int64)
             self._node_link = self._face_link[ix.node_rep]
             self._node_body = ix.face_body[ix.start]
         self.particle_filter = None
@@ -592,7 +594,7 @@ class Localizer:
             want_region,
             self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
             self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
-            self._cell_key, self._counters)
+            self._cell_key, self._counters, self._act, self._nact)
 
     def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
         """Exact best faces (with ties) of body ``b``: from the faces already out when no

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from touchloc.localize.nnls import nnls_inplace
+from touchloc.localize.nnls import nnls_inplace, nnls_warm
 
 FACE_DEPTH = 1 << 30  # faces rank deeper than any node: equal keys pop faces first
 
@@ -195,7 +195,7 @@ def _scratch(R, C):
     # At (C, R): generator columns stored as rows for the NNLS kernel
     return (np.zeros((C, R)), np.zeros(C), np.zeros(R), np.zeros(C),
             np.zeros(C, dtype=np.bool_), np.zeros(C, dtype=np.bool_),
-            np.zeros(C, dtype=np.int64), np.zeros((C, C)), np.zeros(C), np.zeros(C))
+            np.zeros(C, dtype=np.int64), np.zeros((C, C + R)), np.zeros(C), np.zeros(C))
 
 
 @njit(cache=True)
@@ -283,28 +283,86 @@ def _pop(hk, hd, hi, size):
 
 
 @njit(cache=True)
-def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, An, x, norms, res, w,
-              pas, blk, idx, Lm, y, z):
+def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, act, nact, An, x,
+              norms, res, w, pas, blk, idx, Lm, y, z):
     """A node's bound, its NNLS part rounded *down* to a multiple of ``quant`` (> 0): still a
     lower bound, and nodes that all fit exactly (families of ties on links with few joints)
     get bit-equal keys, so that the deeper-first tie rule dives instead of sweeping the whole
-    family level by level in the order of rounding noise."""
+    family level by level in the order of rounding noise.
+
+    ``act[:nact]``: guessed passive columns (warm start, :func:`nnls.nnls_warm`),
+    overwritten by the final ones. Returns (key, final nact)."""
     r = rank[b]
     if r == 0:
-        return perp2[b]
+        return perp2[b], 0
     Ab = An[:, :r]
     nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, Ab)
-    v = nnls_inplace(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z)
+    v, k = nnls_warm(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
+    # margin for a solve stopped short of the optimum by nearly dependent columns (≲ 1e-10
+    # of ||t||² measured): a bound must never exceed the true projection distance
+    tt = 0.0
+    for i in range(r):
+        tt += t[b, i] * t[b, i]
+    v = max(v - 1e-9 * tt, 0.0)
     if quant > 0.0:
         v = np.floor(v / quant) * quant
-    return v + perp2[b]
+    return v + perp2[b], k
+
+
+@njit(cache=True)
+def _nearest_corner(P, n, c):
+    # index of the row of P[:n] (n, 3) nearest to point c (3,)
+    jb, db = 0, np.inf
+    for j in range(n):
+        d = 0.0
+        for a in range(3):
+            u = P[j, a] - c[a]
+            d += u * u
+        if d < db:
+            db, jb = d, j
+    return jb
+
+
+@njit(cache=True)
+def _closest_dir(D, n, d):
+    # index of the row of D[:n] (n, 3) most aligned with direction d (3,)
+    eb, sb = 0, -np.inf
+    for e in range(n):
+        s = D[e, 0] * d[0] + D[e, 1] * d[1] + D[e, 2] * d[2]
+        if s > sb:
+            sb, eb = s, e
+    return eb
+
+
+@njit(cache=True)
+def _guess_node(pact, pk, pcorn, pdirs, pndir, ccorn, cdirs, cndir, out):
+    """A child's warm start: each of the parent's passive columns (corner j, edge e) mapped
+    to the child's column with the nearest corner and the closest edge; returns the count."""
+    k = 0
+    for i in range(pk):
+        c = pact[i]
+        if c < 8 * pndir:
+            j, e = c // pndir, c % pndir
+            col = (_nearest_corner(ccorn, 8, pcorn[j]) * cndir
+                   + _closest_dir(cdirs, cndir, pdirs[e]))
+        else:
+            col = 8 * cndir + (c - 8 * pndir)
+        dup = False
+        for q in range(k):
+            if out[q] == col:
+                dup = True
+        if not dup:
+            out[k] = col
+            k += 1
+    return k
 
 
 @njit(cache=True)
 def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corners, ndirs,
                      ndir, diag, face_body, tri, dirs, nrm, kappa, k_min, tie_cap, tie_rank,
                      region_thr, band_rel, want_region, region_res, max_region, region_solves,
-                     hk, hd, hi, pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters):
+                     hk, hd, hi, pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters,
+                     act, nact):
     """Best-first branch and bound over the global node and face arrays, in two phases.
 
     roots (k,) root nodes to search (any subset of bodies); start/end (N,) global face ranges;
@@ -330,6 +388,9 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     been spent (the heap then holds the rest, unresolved); BUDGET when a buffer fills.
     counters[0..7] ← emitted, heap size left, nodes expanded, NNLS solves, status, cells,
     certified region faces emitted, solves of the exact phase.
+
+    act (N, 6) / nact (N,) scratch: each solved node's final passive columns, the warm start
+    of its children's solves (same optima, fewer Lawson–Hanson iterations).
     """
     m = dirs.shape[1]
     soft = kappa > 0.0
@@ -357,8 +418,9 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     for i in range(roots.shape[0]):
         nd = roots[i]
         b = face_body[start[nd]]
-        key = _node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft, quant,
-                        An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+        key, nact[nd] = _node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd],
+                                  soft, quant, act[nd], 0, An, x, norms, res, w, pas, blk,
+                                  idx, Lm, y, z)
         if rank[b] > 0:
             solves += 1
         size = _push(hk, hd, hi, size, key, depth[nd], nd)
@@ -420,6 +482,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                 else:
                     Ab = An[:, :r]
                     _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
+                    # cold, as brute force: the same columns, the same bits
                     val = nnls_inplace(Ab, ncol_face, t[b, :r], pool_beta[n_pool], norms, res,
                                        w, pas, blk, idx, Lm, y, z) + perp2[b]
                     solves += 1
@@ -433,8 +496,11 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                 break
             for c in range(2):
                 ch = child[nd, c]
-                val = _node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch], ndir[ch], soft,
-                                quant, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+                ng = _guess_node(act[nd], nact[nd], corners[nd], ndirs[nd], ndir[nd],
+                                 corners[ch], ndirs[ch], ndir[ch], act[ch])
+                val, nact[ch] = _node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch],
+                                          ndir[ch], soft, quant, act[ch], ng, An, x, norms,
+                                          res, w, pas, blk, idx, Lm, y, z)
                 if r > 0:
                     solves += 1
                 # a child's bound can only tighten its parent's: keep the larger (rounding)
