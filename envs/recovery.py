@@ -52,7 +52,7 @@ Reward terms and weights: :mod:`touchloc.envs.reward`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -91,11 +91,25 @@ _MODELS: dict[tuple[str, str], RobotModel] = {}
 _GEOMETRY: dict[str, ArmGeometry] = {}
 
 
-def robot_model(urdf: Path, surface: str) -> RobotModel:
-    """The localizer's model of ``urdf`` (cached per process: meshes take a while)."""
-    key = (str(urdf), surface)
+def robot_model(urdf: Path, surface: str, in_plane: bool = False) -> RobotModel:
+    """The localizer's model of ``urdf`` (cached per process: meshes take a while).
+
+    ``in_plane``: keep only faces whose normal is within 60° of the xy-plane (body frames),
+    for a planar arm whose obstacles sit in its plane. Without it a cap face wins: its friction
+    cone, with a large enough normal force along z (which no z-axis joint feels), holds every
+    in-plane force, so it explains any τ as well as the true side face.
+    """
+    key = (str(urdf), surface, in_plane)
     if key not in _MODELS:
-        _MODELS[key] = RobotModel.from_urdf(urdf, surface=surface)
+        model = RobotModel.from_urdf(urdf, surface=surface)
+        if in_plane:
+            bodies = []
+            for b in model.bodies:
+                keep = np.abs(b.normals[:, 2]) < 0.5
+                bodies.append(replace(b, triangles=b.triangles[keep], normals=b.normals[keep],
+                                      areas=b.areas[keep], face_link=b.face_link[keep]))
+            model = replace(model, bodies=bodies)
+        _MODELS[key] = model
     return _MODELS[key]
 
 
@@ -167,7 +181,7 @@ class RecoveryEnv(gym.Env):
         self.arm = Arm(self.sim, robot, record_link_frames=False)
         self.sensor = TorqueSensor(self.arm.dof, sensor, dt=self.sim.timestep)
         self.observer = MomentumObserver(self.arm)
-        self.model = robot_model(self.arm.urdf, surface)
+        self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar)
         kw = {} if strategy is None else {"strategy": strategy}
         self.localizer = (
             Localizer(self.model, friction=friction, noise_std=self.sensor.noise_std,
