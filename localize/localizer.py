@@ -17,6 +17,7 @@ Faces buried inside another part of their body are dropped first (``hygiene=True
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,65 @@ class Hypothesis:
     confidence: float = float("nan")
 
 
+class _Unlisted(Mapping):
+    """The part of a region that is not listed point by point, resolved on first use (the
+    search only records ids; building per-body face lists of clusters that can hold tens
+    of thousands of faces cost more than the search itself).
+
+    As a mapping: body name → face ids (k,) (``Region.unresolved``). :meth:`near` tests a
+    world point against the clusters' boxes and the faces' bounding spheres.
+    """
+
+    def __init__(self, loc: Localizer, faces: np.ndarray, nodes: np.ndarray) -> None:
+        self._loc = loc
+        self._faces = faces  # global face ids
+        self._nodes = nodes  # global node ids: cells and clusters left in the heap
+        self._X = loc._X.copy()
+        self._dict: dict[str, np.ndarray] | None = None
+
+    def _get(self) -> dict[str, np.ndarray]:
+        if self._dict is None:
+            loc = self._loc
+            self._dict = loc._by_body(np.concatenate([self._faces,
+                                                      loc._node_faces(self._nodes)]))
+        return self._dict
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def near(self, link: str, p_W: np.ndarray, tol: float) -> bool:
+        """Is ``p_W`` within ``tol`` of a cluster (its box) or a face holding ``link``?"""
+        loc, ix = self._loc, self._loc.index
+        p = np.asarray(p_W, dtype=float)
+        if len(self._faces):
+            g = self._faces[loc._link_names[self._faces] == link]
+            if len(g):
+                X = self._X[ix.face_body[g]]
+                c = ix.tri[g].mean(axis=1)
+                rad = np.linalg.norm(ix.tri[g] - c[:, None], axis=2).max(axis=1)
+                cw = np.einsum("kij,kj->ki", X[:, :3, :3], c) + X[:, :3, 3]
+                if (np.linalg.norm(cw - p, axis=1) <= rad + tol).any():
+                    return True
+        for nd in self._nodes:
+            s, e = ix.start[nd], ix.end[nd]
+            if not (loc._link_names[s:e] == link).any():
+                continue
+            X = self._X[ix.face_body[s]]
+            C = ix.corners[nd] @ X[:3, :3].T + X[:3, 3]
+            E = np.stack([C[4] - C[0], C[2] - C[0], C[1] - C[0]])
+            L2 = np.maximum((E * E).sum(axis=1), 1e-300)
+            u = np.clip(E @ (p - C[0]) / L2, 0.0, 1.0)
+            if np.linalg.norm(p - C[0] - u @ E) <= tol:
+                return True
+        return False
+
+
 @dataclass
 class Region:
     """Where the contact may be: every face whose fit is under the noise threshold.
@@ -77,6 +137,7 @@ class Region:
     search's region budget ran out): brute force's count lies in [count, count + possible].
     ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
     past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
+    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too.
     """
 
     points: np.ndarray
@@ -86,7 +147,7 @@ class Region:
     truncated: bool
     threshold: float
     bodies: list[str] = field(default_factory=list)
-    unresolved: dict[str, np.ndarray] = field(default_factory=dict)
+    unresolved: Mapping[str, np.ndarray] = field(default_factory=dict)
     sizes: np.ndarray | None = None
     possible: int = 0
 
@@ -117,12 +178,15 @@ class Region:
                 "truncated": self.truncated}
 
     def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
-        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point?"""
+        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, or of a
+        part of the region not listed (a cluster's box, an unlisted face)?"""
         sel = [i for i, lk in enumerate(self.links) if lk == link]
-        if not sel:
-            return False
-        d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
-        return bool(d.min() <= tol)
+        if sel:
+            d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
+            if d.min() <= tol:
+                return True
+        u = self.unresolved
+        return bool(isinstance(u, _Unlisted) and u.near(link, p_W, tol))
 
     def contains_face(self, body: str, face: int) -> bool:
         """Is face ``face`` of body ``body`` in the region (or in an unresolved cluster)?"""
@@ -500,9 +564,7 @@ class Localizer:
         _, beta = self.solve_faces(need)
         pos = np.searchsorted(need, top)
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
-        unlisted: dict[str, np.ndarray] = {}
-        if region and n_in > len(listed):
-            unlisted = self._by_body(order[len(listed):n_in])
+        unlisted = _Unlisted(self, order[len(listed):n_in], np.zeros(0, dtype=np.int64))
         if region:
             lp = np.searchsorted(need, listed)
             reg = self._region(listed, beta[lp], np.zeros(0, dtype=np.int64), n_in, 0,
@@ -575,11 +637,10 @@ class Localizer:
                 sel_args = sel_args[:3]
         if region:
             n_list = min(n_in, max(self.max_region - n_cells, 0))
-            unres = [g[n_list:n_in], pend_faces] + [self._node_faces(nodes)]
             possible = int((ix.end[nodes] - ix.start[nodes]).sum()) if len(nodes) else 0
+            unres = _Unlisted(self, np.concatenate([g[n_list:n_in], pend_faces]), nodes)
             reg = self._region(g[:n_list], beta[:n_list], cells, n_in + len(pend_faces),
-                               possible, truncated or n_list < n_in,
-                               self._by_body(np.concatenate(unres)))
+                               possible, truncated or n_list < n_in, unres)
         else:
             reg = self._empty_region()
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,

@@ -138,3 +138,22 @@ def test_budget_status_falls_back(model):
     est = loc.localize(c["q"], tau, force=True)
     assert est.stats.get("fallback") == 1.0
     assert search.BUDGET == 2
+
+
+def test_region_contains_its_unlisted_part(model):
+    # a tight listing cap and region budget leave most of the region as clusters and
+    # unlisted faces; contains() still answers for them, as contains_face() does
+    loc = Localizer(model, max_region=5, region_budget=10)
+    rng = np.random.default_rng(12)
+    n_face = n_point = 0
+    for c in sample_contacts(loc, 20, rng):
+        k = int(loc.index.bodies[c["bi"]])
+        tau0, p_W = truth_tau(model, c, k)
+        est = loc.localize(c["q"], tau0 + rng.normal(scale=0.05, size=model.n_joints),
+                           force=True)
+        link = str(loc._link_names[c["g"]])
+        if est.region.contains_face(model.bodies[k].name, int(loc.index.face_id[c["g"]])):
+            n_face += 1
+            n_point += est.region.contains(link, p_W, tol=1e-3)
+        assert not est.region.contains(link, p_W + np.array([5.0, 0.0, 0.0]), tol=0.02)
+    assert n_face >= 17 and n_point == n_face
