@@ -9,7 +9,9 @@ minimum-residual face (``est.optimum``), position error median/p90 (mm), region 
 certified under the threshold, faces possibly under); per strategy latency median/p99, NNLS
 solves and the agreement of hierarchical with brute force (optimum residuals); and a scaling
 table over the same links remeshed (midpoint subdivision of the collision meshes) to
-~1k/10k/100k faces.
+~1k/10k/100k faces. The particle filter is reported single-shot (``particle``) and after
+``--stream`` samples of the same contact fed through ``loc.update`` (``particle-stream10``:
+accuracy of the last estimate, latency per sample).
 """
 
 from __future__ import annotations
@@ -44,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scaling-sizes", type=int, nargs="+", default=[1000, 10000, 100000])
     parser.add_argument("--scaling-brute", type=int, default=5,
                         help="brute-force queries per size in the scaling table (it is slow)")
+    parser.add_argument("--stream", type=int, default=10,
+                        help="particle filter: also report it after this many streamed "
+                             "samples of each contact (loc.update; 0: skip)")
     parser.add_argument("--select", default=None, choices=("evidence", "residual"),
                         help="localizer link choice (default: its own)")
     parser.add_argument("--json", type=Path, default=None)
@@ -181,6 +186,9 @@ def run(args: argparse.Namespace) -> int:
                     cov=est.region.contains_face(body, face), size=est.region.count,
                     poss=est.region.possible, ms=dt, cpu=dc, solves=est.stats["nnls_solves"],
                     r2=opt.residual))
+                if s == "particle" and args.stream > 0:
+                    rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
+                                           args))
     res = report(args, rows, model, ref)
     if args.scaling > 0:
         res["scaling"] = scaling(args, model if args.surface == "collision" else
@@ -191,17 +199,42 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma: float,
+               trial: int, link: str, body: str, face: int, args) -> dict:
+    """The particle filter fed ``args.stream`` samples of one contact (same q, fresh noise
+    each, the first one the single-shot's τ's noise law) through ``loc.update``: accuracy of
+    the last estimate, latency per sample (the cost of one update)."""
+    n = loc.model.n_joints
+    rng = np.random.default_rng([args.seed, int(round(sigma * 1e6)), trial, 1])
+    loc.reset()
+    ms = cpu = 0.0
+    for _ in range(args.stream):
+        tau = tau0 + rng.normal(scale=sigma, size=n)
+        t, tc = time.perf_counter(), time.process_time()
+        est = loc.update(c["q"], tau)
+        ms += 1e3 * (time.perf_counter() - t)
+        cpu += 1e3 * (time.process_time() - tc)
+    loc.reset()
+    return dict(sigma=sigma, trial=trial, strategy=f"particle-stream{args.stream}", link=link,
+                ok=est.best.link == link, ok_opt=est.best.link == link,
+                err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
+                cov=est.region.contains_face(body, face), size=est.region.count,
+                poss=est.region.possible, ms=ms / args.stream, cpu=cpu / args.stream,
+                solves=est.stats["nnls_solves"], r2=est.best.residual)
+
+
 def report(args, rows, model, ref) -> dict:
     res: dict = {"robot": args.robot, "seed": args.seed, "trials": args.trials,
                  "noise": args.noise, "strategies": {}, "links": {}, "by_noise": {}}
     links = [str(x) for x in dict.fromkeys(ref._link_names)]
     main_sigma = 0.05 if 0.05 in args.noise else args.noise[0]
+    strats = list(dict.fromkeys(r["strategy"] for r in rows))
     for sigma in args.noise:
         print(f"\n== sigma = {sigma} N·m ==")
-        print(f"{'strategy':13s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'err50':>7s} "
+        print(f"{'strategy':17s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'err50':>7s} "
               f"{'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
         by = res["by_noise"].setdefault(str(sigma), {})
-        for s in args.strategies:
+        for s in strats:
             for lk in links:
                 R = [r for r in rows if r["sigma"] == sigma and r["strategy"] == s
                      and r["link"] == lk]
@@ -218,7 +251,7 @@ def report(args, rows, model, ref) -> dict:
                 by.setdefault(s, {})[lk] = d
                 if s == args.strategies[0] and sigma == main_sigma:
                     res["links"][lk] = d
-                print(f"{s:13s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
+                print(f"{s:17s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
                       f"{d['optimum_link_pct']:6.1f} {d['err_mm_median']:7.1f} "
                       f"{d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
                       f"{d['region_median']:7.0f} {d['possible_median']:7.0f}")
@@ -228,12 +261,12 @@ def report(args, rows, model, ref) -> dict:
                            optimum_link_pct=_pct([r["ok_opt"] for r in R]),
                            coverage_pct=_pct([r["cov"] for r in R]))
                 by.setdefault(s, {})["all"] = tot
-                print(f"{s:13s} {'(all)':18s} {len(R):4d} {tot['correct_link_pct']:6.1f} "
+                print(f"{s:17s} {'(all)':18s} {len(R):4d} {tot['correct_link_pct']:6.1f} "
                       f"{tot['optimum_link_pct']:6.1f} {'':7s} {'':7s} {tot['coverage_pct']:6.1f}")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
-          f"cores are shared) ==\n{'strategy':13s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
+          f"cores are shared) ==\n{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
           f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'solves50':>9s} {'solves99':>9s}")
-    for s in args.strategies:
+    for s in strats:
         R = [r for r in rows if r["strategy"] == s]
         ms = np.array([r["ms"] for r in R])
         cpu = np.array([r["cpu"] for r in R])
@@ -244,7 +277,7 @@ def report(args, rows, model, ref) -> dict:
                  solves_median=float(np.median(sol)), solves_p99=float(np.percentile(sol, 99)),
                  n=len(R))
         res["strategies"][s] = d
-        print(f"{s:13s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
+        print(f"{s:17s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
               f"{d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} {d['solves_median']:9.0f} "
               f"{d['solves_p99']:9.0f}")
         for sigma in args.noise:
@@ -253,7 +286,7 @@ def report(args, rows, model, ref) -> dict:
                 ms = np.array([r["ms"] for r in S])
                 cpu = np.array([r["cpu"] for r in S])
                 sol = np.array([r["solves"] for r in S])
-                print(f"  sigma {sigma:<5g} {len(S):5d} {np.median(ms):9.2f} "
+                print(f"  sigma {sigma:<9g} {len(S):5d} {np.median(ms):9.2f} "
                       f"{np.percentile(ms, 99):9.2f} {np.median(cpu):9.2f} "
                       f"{np.percentile(cpu, 99):9.2f} {np.median(sol):9.0f} "
                       f"{np.percentile(sol, 99):9.0f}")

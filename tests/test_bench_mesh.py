@@ -1,0 +1,29 @@
+"""``touchloc bench mesh`` end to end on a tiny run: the table's rows and the JSON keys."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from touchloc.localize import bench_mesh
+
+
+def test_bench_mesh_small_run(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    bench_mesh.add_arguments(parser)
+    out = tmp_path / "bench.json"
+    args = parser.parse_args(["--robot", "curved", "--surface", "collision", "--noise", "0.05",
+                              "--trials", "4", "--scaling", "0", "--stream", "3",
+                              "--strategies", "hierarchical", "brute-force", "particle",
+                              "--json", str(out), "--plot", str(tmp_path / "cdf.png")])
+    assert bench_mesh.run(args) == 0
+    res = json.loads(out.read_text())
+    for s in ("hierarchical", "brute-force", "particle", "particle-stream3"):
+        d = res["strategies"][s]
+        assert d["n"] == 4 and d["latency_ms_median"] > 0 and d["solves_median"] > 0
+    assert res["agreement_pct"] == 100.0
+    assert "particle-stream3" in res["by_noise"]["0.05"]
+    for d in res["links"].values():
+        assert {"correct_link_pct", "err_mm_median", "err_mm_p90", "coverage_pct"} <= set(d)
+    text = capsys.readouterr().out
+    assert "particle-stream3" in text and "NNLS-solve ratio" in text
