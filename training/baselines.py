@@ -9,10 +9,14 @@ would drive a real robot.
 - ``reverse``: retrace the straight path back to the start, then retry the nominal motion
   (and again after every new detection).
 - ``safe_position``: return to the start and stay there (the paper's ref. [13]).
-- ``retreat_localized``: move the localized contact point along the estimated outward normal
-  (backwards, away from the obstacle) through the damped pseudo-inverse of its Jacobian, then
-  plan a detour to the goal around a ball placed behind every contact it has localized, and
-  follow it; a new contact adds a ball and starts over.
+- ``retreat_localized``: move the localized contact point (the estimate made at the largest
+  force) along the estimated outward normal (backwards, away from the obstacle) through the
+  damped pseudo-inverse of its Jacobian, then plan a detour to the goal around a ball tangent
+  to the surface at every contact it has localized, and follow it; a new contact adds a ball
+  and starts over. The planner is RRT-Connect in joint space (best of a few runs, each
+  shortcut) with a compiled check of control points that cover each collision surface (their
+  covering radius added to the clearance); via points are passed at full speed, slowing only
+  near a ball. Planning takes milliseconds to about a second of CPU.
 - ``retreat_oracle``: the same on an env with ``localization="oracle"``.
 """
 
