@@ -348,7 +348,10 @@ class Localizer:
     select: 'evidence' (the body with the largest posterior mass, then its best face) or
     'residual' (the minimum-residual face); region_resolution (m): region cells this small
     are not refined to faces; region_budget: NNLS solves the hierarchical search may spend
-    describing the region after the exact phase; hygiene: drop buried faces; leaf_size: faces
+    describing the region after the exact phase, family_budget: the same when the best face
+    lies on a body moved by fewer than 5 joints (its region is a family spread over the
+    link, thousands of faces: reported as clusters, ``region.possible``, not refined);
+    hygiene: drop buried faces; leaf_size: faces
     per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
     options of :class:`particle.ParticleFilter`.
     """
@@ -368,7 +371,8 @@ class Localizer:
         max_region: int = 200,
         select: str = DEFAULT_SELECT,
         region_resolution: float = 0.01,
-        region_budget: int = 400,
+        region_budget: int = 150,
+        family_budget: int = 0,
         hygiene: bool = True,
         leaf_size: int = 4,
         use_cache: bool = True,
@@ -385,8 +389,8 @@ class Localizer:
             raise ValueError("n_hypotheses and max_region must be >= 1")
         if not (np.isfinite(friction) and friction >= 0):
             raise ValueError(f"friction must be finite and >= 0, got {friction}")
-        if not (region_resolution >= 0 and region_budget >= 0):
-            raise ValueError("region_resolution and region_budget must be >= 0")
+        if not (region_resolution >= 0 and region_budget >= 0 and family_budget >= 0):
+            raise ValueError("region_resolution, region_budget and family_budget must be >= 0")
         kind = contact or ("frictionless" if friction == 0 else "friction")
         self.model = model
         self.contact = ContactModel(kind=kind, mu=friction if friction else 0.5, edges=cone_edges,
@@ -396,6 +400,7 @@ class Localizer:
         self.select = select
         self.region_resolution = float(region_resolution)
         self.region_budget = int(region_budget)
+        self.family_budget = int(family_budget)
         n = model.n_joints
         self.L = noise_cholesky(noise_std, n)
         self.Linv = np.ascontiguousarray(np.linalg.inv(self.L))
@@ -655,7 +660,7 @@ class Localizer:
             want_region,
             self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
             self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
-            self._cell_key, self._counters, self._act, self._nact)
+            self._cell_key, self._counters, self._act, self._nact, self.family_budget)
 
     def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
         """Exact best faces (with ties) of body ``b``: from the faces already out when no

@@ -362,7 +362,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                      ndir, diag, face_body, tri, dirs, nrm, kappa, k_min, tie_cap, tie_rank,
                      region_thr, band_rel, want_region, region_res, max_region, region_solves,
                      hk, hd, hi, pool_face, pool_r2, pool_beta, emit, cells, cell_key, counters,
-                     act, nact):
+                     act, nact, family_solves):
     """Best-first branch and bound over the global node and face arrays, in two phases.
 
     roots (k,) root nodes to search (any subset of bodies); start/end (N,) global face ranges;
@@ -385,7 +385,9 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     cell_key (C,) their bounds: every face in it *may* fit); faces popped are certified
     region members. COMPLETE once the next key exceeds the threshold; TRUNCATED when
     ``max_region`` entries (faces + cells) are out or ``region_solves`` more NNLS solves have
-    been spent (the heap then holds the rest, unresolved); BUDGET when a buffer fills.
+    been spent (``family_solves`` when the best face's body has rank below ``tie_rank``:
+    its region is a family spread over the link); the heap then holds the rest,
+    unresolved. BUDGET when a buffer fills.
     counters[0..7] ← emitted, heap size left, nodes expanded, NNLS solves, status, cells,
     certified region faces emitted, solves of the exact phase.
 
@@ -397,6 +399,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     ncol_face = 3 * m * (2 if soft else 1)
     ncol = max(ncol_face, 8 * ndirs.shape[1] + (6 if soft else 0))
     quant = 0.5 * band_rel
+    family_best = 0
     An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
     x = np.zeros(ncol)
     H = hk.shape[0]
@@ -431,7 +434,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
             if not exact_done:
                 exact_done = True
                 solves_exact = solves
-                solve_cap = solves + region_solves
+                solve_cap = solves + (region_solves if family_best == 0 else family_solves)
             if not want_region or key > region_thr:
                 break
             if n_region + n_cells >= max_region or solves >= solve_cap:
@@ -451,6 +454,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                 best = key
                 if rank[face_body[pool_face[slot]]] < tie_rank:
                     tie_cap = k_min
+                    family_best = 1
             if key <= region_thr:
                 n_region += 1
             continue
