@@ -81,6 +81,7 @@ from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 CONTROL_DT = 0.02  # s per env step (50 Hz)
 GOAL_TOL = 0.05  # rad, every joint
 MAX_LEAD = 0.2  # rad, reference ahead of the arm at most
+CLEAR_DISTANCE = 0.02  # m of true clearance that counts as cleared in time_to_clear
 LIMIT_TOL = 2e-3  # rad from a position limit counts as hitting it
 FALSE_ALARM = 1e-6  # per test, detector and localizer
 LOCALIZATION = ("estimate", "oracle", "none")
@@ -309,6 +310,7 @@ class RecoveryEnv(gym.Env):
         self.ever_contact = False
         self.separated = False
         self.t_separation: float | None = None
+        self.t_clear: float | None = None
         self.recontacts = 0
         self.peak_force = 0.0
         self.step_force = 0.0
@@ -377,6 +379,9 @@ class RecoveryEnv(gym.Env):
         self.n_steps += 1
         recontact = self._update_contact(first=False, was_in_contact=was_in_contact)
         self.clear = self._clearance()
+        if (self.t_clear is None and self.ever_contact and self.t_first_detect is not None
+                and self.clear >= CLEAR_DISTANCE):
+            self.t_clear = self._since_detection()
         q, qd = self.arm.state
         if self.step_force > self.config.force_limit:
             self.damage = f"contact force {self.step_force:.0f} N > {self.config.force_limit} N"
@@ -530,6 +535,9 @@ class RecoveryEnv(gym.Env):
             separated=bool(self.separated),
             # -1: not separated yet (no NaN in info: NaN != NaN breaks equality checks)
             time_to_separation=-1.0 if self.t_separation is None else float(self.t_separation),
+            # the impact bounces the link off within a step: clearing by CLEAR_DISTANCE is
+            # what tells a retreat from a bounce
+            time_to_clear=-1.0 if self.t_clear is None else float(self.t_clear),
             recontacts=int(self.recontacts),
             true_link=str(tc.get("link", "")),
             true_point=np.array(tc.get("p_W", np.zeros(3)), float),

@@ -1,9 +1,9 @@
 """``touchloc compare --env ID``: every baseline and policy under every localization mode.
 
-One table (markdown and CSV) and one bar plot: success rate, peak force, time to separation and
-re-contact rate, each with a 95 % confidence interval — Wilson for rates, a percentile bootstrap
-for medians. Every row runs the same episodes (same seed), so rows differ only by the agent and
-by what it is told about the contact.
+One table (markdown and CSV) and one bar plot: success rate, peak force, time to separation,
+time to a 2 cm clearance and re-contact rate, each with a 95 % confidence interval — Wilson
+for rates, a percentile bootstrap for medians. Every row runs the same episodes (same seed), so
+rows differ only by the agent and by what it is told about the contact.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ METRICS = (
     ("success_rate", "success", "rate", "success rate"),
     ("peak_force_median", "peak_force", "median", "peak force (N)"),
     ("time_to_separation_median", "time_to_separation", "median", "time to separation (s)"),
+    ("time_to_clear_median", "time_to_clear", "median", "time to 2 cm clear (s)"),
     ("recontact_rate", "recontact", "rate", "re-contact rate"),
 )
 
@@ -77,10 +78,12 @@ def summarize(per_episode: dict[str, Sequence]) -> dict[str, Any]:
 def _episode_values(result: dict[str, Any]) -> dict[str, Any]:
     """One episode's values from a one-episode ``evaluate`` result (its summary is the value)."""
     tts = result.get("time_to_separation_median")
+    ttc = result.get("time_to_clear_median")
     return {
         "success": result["success_rate"] > 0.5,
         "peak_force": result["peak_force_median"],
         "time_to_separation": math.nan if tts is None else tts,
+        "time_to_clear": math.nan if ttc is None else ttc,
         "recontact": result["recontact_rate"] > 0.5,
     }
 

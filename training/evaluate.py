@@ -9,6 +9,9 @@ every policy and baseline meets the same obstacles. Metrics (ground truth from t
 - ``time_to_separation_median``: s from the first detection to the first step out of contact,
   median over the episodes that separated (``null`` if none did); ``separation_rate`` says how
   many;
+- ``time_to_clear_median``: s from the first detection until the true clearance first
+  reaches 2 cm (``CLEAR_DISTANCE``), over the episodes that got there: the impact bounces the
+  link off within one step, so separation alone does not tell a retreat from a bounce;
 - ``recontact_rate``: episodes with a contact after having separated.
 
 ``evaluate(env_id, policy, episodes, seed, **env_kwargs)`` takes anything with ``reset(info)``
@@ -90,6 +93,8 @@ def evaluate(
         "peak_force_median": _median([r["peak_force"] for r in rows]),
         "time_to_separation_median": _median([r["time_to_separation"] for r in rows]),
         "separation_rate": sum(r["separated"] for r in rows) / n,
+        "time_to_clear_median": _median([r["time_to_clear"] for r in rows]),
+        "clear_rate": sum(r["time_to_clear"] >= 0.0 for r in rows) / n,
         "recontact_rate": sum(r["recontacts"] > 0 for r in rows) / n,
         "damage_rate": sum(bool(r["damage"]) for r in rows) / n,
         "success_by_link": {k: float(np.mean(v)) for k, v in sorted(per_link.items())},
