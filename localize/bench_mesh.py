@@ -341,7 +341,8 @@ def scaling(args, base: RobotModel) -> list[dict]:
     out = []
     print(f"\n== scaling (collision meshes subdivided; hygiene off; {args.scaling} queries, "
           f"{args.scaling_brute} for brute force; sigma 0.05) ==\n{'faces/link':>10s} "
-          f"{'strategy':13s} {'lat50 ms':>9s} {'solves50':>9s} {'prep s':>7s}", flush=True)
+          f"{'strategy':13s} {'lat50 ms':>9s} {'cpu50 ms':>9s} {'solves50':>9s} {'prep s':>7s}",
+          flush=True)
     for target in args.scaling_sizes:
         m = subdivide_model(base, target)
         per_link = int(np.median([b.n_faces for b in m.bodies]))
@@ -361,17 +362,27 @@ def scaling(args, base: RobotModel) -> list[dict]:
         taus = [truth_tau(m, c, int(ref.index.bodies[c["bi"]]))[0]
                 + rng.normal(scale=0.05, size=m.n_joints) for c in cs]
         for s, loc in locs.items():
-            ms, sol = [], []
+            ms, cpu, sol = [], [], []
             n_q = args.scaling_brute if s == "brute-force" else len(cs)
             for c, tau in list(zip(cs, taus))[:n_q]:
-                t = time.perf_counter()
+                t, tc = time.perf_counter(), time.process_time()
                 est = loc.localize(c["q"], tau, force=True)
                 ms.append(1e3 * (time.perf_counter() - t))
+                cpu.append(1e3 * (time.process_time() - tc))
                 sol.append(est.stats["nnls_solves"])
             d = dict(faces=per_link, strategy=s, latency_ms_median=float(np.median(ms)),
+                     cpu_ms_median=float(np.median(cpu)),
                      solves_median=float(np.median(sol)), queries=len(ms),
                      preparation_s=prep[s])
             out.append(d)
             print(f"{per_link:10d} {s:13s} {d['latency_ms_median']:9.2f} "
-                  f"{d['solves_median']:9.0f} {prep[s]:7.1f}", flush=True)
+                  f"{d['cpu_ms_median']:9.2f} {d['solves_median']:9.0f} {prep[s]:7.1f}",
+                  flush=True)
+    for s in dict.fromkeys(d["strategy"] for d in out):
+        S = [d for d in out if d["strategy"] == s]
+        if len(S) > 1:
+            print(f"{s}: latency growth {S[0]['faces']} -> {S[-1]['faces']} faces/link: "
+                  f"{S[-1]['latency_ms_median'] / S[0]['latency_ms_median']:.1f}x wall, "
+                  f"{S[-1]['cpu_ms_median'] / S[0]['cpu_ms_median']:.1f}x CPU, "
+                  f"{S[-1]['solves_median'] / S[0]['solves_median']:.1f}x solves")
     return out

@@ -6,7 +6,8 @@ reduction of each body's map (:func:`reduce_bodies`), and the two
 searches over the faces of all bodies at once:
 
 - :func:`brute_force`: every face, C = M·Gᵀ built column by column inside the loop (no
-  (F, r, m) intermediate) and solved by :func:`nnls.nnls_inplace`.
+  (F, r, m) intermediate) and solved by :func:`nnls.nnls_inplace6` (every body's problem
+  padded to 6 rows with zeros: the kernels' loops have fixed bounds).
 - :func:`branch_and_bound`: best-first on the certified lower bound of each tree node (its
   NNLS residual over the node's bounding cone, DESIGN §3). Faces enter the heap keyed by
   their exact residual, so they leave it in exact residual order: the first face popped is
@@ -22,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from touchloc.localize.nnls import nnls_inplace, nnls_warm
+from touchloc.localize.nnls import nnls_inplace6, nnls_warm6
 
 FACE_DEPTH = 1 << 30  # faces rank deeper than any node: equal keys pop faces first
 
@@ -203,13 +204,13 @@ def solve_face(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, g, x):
     """Residual (whitened, squared) of global face ``g``; its coefficients into x (ncol,)."""
     b = face_body[g]
     r = rank[b]
-    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(max(r, 1), x.shape[0])
-    ncol = _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, An)
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, x.shape[0])
+    ncol = _face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
     if r == 0:
         for j in range(ncol):
             x[j] = 0.0
         return perp2[b]
-    return nnls_inplace(An[:, :r], ncol, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
+    return nnls_inplace6(An, ncol, t[b], x, norms, res, w, pas, blk, idx, Lm, y,
                         z) + perp2[b]
 
 
@@ -227,9 +228,8 @@ def brute_force(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, r2):
         if r == 0:
             r2[g] = perp2[b]
             continue
-        Ab = An[:, :r]
-        _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
-        r2[g] = nnls_inplace(Ab, ncol, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y,
+        _face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
+        r2[g] = nnls_inplace6(An, ncol, t[b], x, norms, res, w, pas, blk, idx, Lm, y,
                              z) + perp2[b]
 
 
@@ -295,9 +295,8 @@ def _node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, act, nac
     r = rank[b]
     if r == 0:
         return perp2[b], 0
-    Ab = An[:, :r]
-    nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, Ab)
-    v, k = nnls_warm(Ab, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
+    nc = _node_cols(Mr[b], 6, corners, ndirs, ndir, soft, An)
+    v, k = nnls_warm6(An, nc, t[b], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
     # margin for a solve stopped short of the optimum by nearly dependent columns (≲ 1e-10
     # of ||t||² measured): a bound must never exceed the true projection distance
     tt = 0.0
@@ -484,10 +483,9 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
                     for j in range(ncol_face):
                         pool_beta[n_pool, j] = 0.0
                 else:
-                    Ab = An[:, :r]
-                    _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
+                    _face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
                     # cold, as brute force: the same columns, the same bits
-                    val = nnls_inplace(Ab, ncol_face, t[b, :r], pool_beta[n_pool], norms, res,
+                    val = nnls_inplace6(An, ncol_face, t[b], pool_beta[n_pool], norms, res,
                                        w, pas, blk, idx, Lm, y, z) + perp2[b]
                     solves += 1
                 pool_face[n_pool] = g
@@ -600,10 +598,10 @@ def node_bound(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft):
     if r == 0:
         return perp2[b]
     ncol = 8 * ndirs.shape[0] + 6
-    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(r, ncol)
+    An, norms, res, w, pas, blk, idx, Lm, y, z = _scratch(6, ncol)
     x = np.zeros(ncol)
-    nc = _node_cols(Mr[b], r, corners, ndirs, ndir, soft, An)
-    return nnls_inplace(An, nc, t[b, :r], x, norms, res, w, pas, blk, idx, Lm, y, z) + perp2[b]
+    nc = _node_cols(Mr[b], 6, corners, ndirs, ndir, soft, An)
+    return nnls_inplace6(An, nc, t[b], x, norms, res, w, pas, blk, idx, Lm, y, z) + perp2[b]
 
 
 @njit(cache=True)
@@ -624,7 +622,7 @@ def point_residuals(Mr, t, perp2, rank, body, p_B, n_B, dirs, kappa, r2, beta):
             for j in range(ncol):
                 beta[k, j] = 0.0
             continue
-        Ab = An[:, :r]
+        Ab = An
         col = 0
         vx, vy, vz = p_B[k, 0], p_B[k, 1], p_B[k, 2]
         for e in range(m):
@@ -640,12 +638,12 @@ def point_residuals(Mr, t, perp2, rank, body, p_B, n_B, dirs, kappa, r2, beta):
                 ay = my + s * n_B[k, 1]
                 az = mz + s * n_B[k, 2]
                 Mb = Mr[b]
-                for i in range(r):
+                for i in range(6):
                     Ab[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
                                   + Mb[i, 3] * ax + Mb[i, 4] * ay + Mb[i, 5] * az)
                 col += 1
-        r2[k] = nnls_inplace(Ab, ncol, t[b, :r], beta[k], norms, res, w, pas, blk, idx, Lm,
-                             y, z) + perp2[b]
+        r2[k] = nnls_inplace6(Ab, ncol, t[b], beta[k], norms, res, w, pas, blk, idx, Lm,
+                              y, z) + perp2[b]
 
 
 @njit(cache=True)
@@ -662,7 +660,6 @@ def solve_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, r2, be
             for j in range(ncol):
                 beta[k, j] = 0.0
             continue
-        Ab = An[:, :r]
-        _face_cols(Mr[b], r, tri[g], dirs[g], nrm[g], kappa, Ab)
-        r2[k] = nnls_inplace(Ab, ncol, t[b, :r], beta[k], norms, res, w, pas, blk, idx, Lm, y,
+        _face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
+        r2[k] = nnls_inplace6(An, ncol, t[b], beta[k], norms, res, w, pas, blk, idx, Lm, y,
                              z) + perp2[b]

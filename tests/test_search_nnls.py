@@ -126,3 +126,28 @@ def test_warm_node_bound_below_every_leaf(kind):
             leaves = r2[tree.faces(nd)]
             assert warm <= leaves.min() * (1 + 1e-9) + 1e-12
             assert cold <= leaves.min() * (1 + 1e-9) + 1e-12
+
+
+def test_six_row_kernel_matches_generic():
+    """The search's kernel (problems padded to 6 rows with zeros) gives the generic
+    kernel's answer."""
+    from touchloc.localize.nnls import nnls_warm6
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        r = int(rng.integers(1, 7))
+        m = int(rng.integers(2, 49))
+        A, b = _problem(rng, r, m, bool(rng.integers(2)))
+        r2, x, _ = _run(A, b)
+        At6 = np.zeros((m, 6))
+        At6[:, :r] = A.T
+        b6 = np.zeros(6)
+        b6[:r] = b
+        M = max(m, 6)
+        x6 = np.zeros(M)
+        v6, _ = nnls_warm6(At6, m, b6, x6, np.zeros(M), np.zeros(6), np.zeros(M),
+                           np.zeros(M, dtype=np.bool_), np.zeros(M, dtype=np.bool_),
+                           np.zeros(M, dtype=np.int64), np.zeros((M, M + 6)), np.zeros(M),
+                           np.zeros(M), np.zeros(M, dtype=np.int64), 0)
+        assert abs(v6 - r2) <= 1e-12 * max(float(b @ b), 1.0)
+        np.testing.assert_allclose(x6[:m], x, rtol=1e-9, atol=1e-9 * np.abs(x).max())
