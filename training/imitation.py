@@ -404,10 +404,12 @@ def set_log_std(policy, value: float) -> None:
 
 # -- the whole pass ------------------------------------------------------------------------------
 def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, seed: int = 0,
-             workers: int = 1, log=print) -> dict[str, Any]:
+             workers: int = 1, log=print, data_path=None) -> dict[str, Any]:
     """BC (+ DAgger) of ``model.policy`` from ``icfg.teacher``; sets ``venv``'s statistics.
 
     Returns the statistics recorded in the run's ``metrics.json`` under ``imitation``.
+    ``data_path``: also save the labelled data set there (``.npz``: raw ``obs``, teacher
+    ``act``, ``episode`` index, per-episode ``success`` and ``round``, 0 = demonstrations).
     """
     t0 = time.perf_counter()
     policy = model.policy
@@ -456,6 +458,14 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
                        "success_rate": rate, "bc_loss": round(losses[-1], 6)})
         log(f"imitation: DAgger round {k} (beta {beta:.2f}): rollout success {rate:.2f}, "
             f"BC loss {losses[-1]:.4f}, data {sum(len(o) for o in data_obs)} states")
+    if data_path is not None:
+        rounds_of = [0] * len(bc_set) + [r["round"] for r in rounds for _ in range(r["episodes"])]
+        np.savez_compressed(
+            data_path, obs=np.concatenate(data_obs), act=np.concatenate(data_act),
+            episode=np.concatenate([np.full(len(o), i) for i, o in enumerate(data_obs)]),
+            success=np.array([ep["success"] for ep in bc_set]
+                             + [ep["success"] for ep in value_eps[len(demos):]]),
+            round=np.array(rounds_of))
     value_losses: list[float] = []
     if icfg.value_epochs:
         obs = _normalized(venv, np.concatenate([ep["obs"] for ep in value_eps]))

@@ -247,6 +247,7 @@ def train(
                 model, venv if isinstance(venv, VecNormalize) else None, env_id, env_kwargs,
                 icfg, seed=seed, workers=n_envs,
                 log=lambda m: print(m, file=sys.stderr, flush=True),
+                data_path=run_dir / "imitation_data.npz",
             )
             _save_bc(run_dir, model, venv, resolved)
             if max_minutes:
@@ -436,7 +437,7 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
         ax2.plot(ev_x, metrics["eval_success_rate"], "o-", color="C2", label="eval")
     ax2.set_ylim(-0.02, 1.02)
     if ax2.get_legend_handles_labels()[0]:
-        ax2.legend(loc="upper left", fontsize=8)
+        ax2.legend(loc="center right" if im else "upper left", fontsize=8)
     ax2.set_xlabel("env steps (imitation + PPO)" if im else "timesteps")
     ax2.set_ylabel("success rate")
     title = f"{metrics['env']} {metrics['algo'].upper()} seed {metrics['seed']}"

@@ -17,3 +17,18 @@ touchloc/CurvedArmRecovery-v0:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=nn.Tanh, log_std_init=0.0)"
+# Behaviour cloning before PPO (touchloc only; rl_zoo3 reads just the section above and ignores
+# this one). --no-imitation trains from scratch, --imitation-teacher NAME swaps the teacher.
+imitation:
+  teacher: retreat_localized
+  episodes: 200
+  epochs: 30
+  dagger_rounds: 3
+  dagger_episodes: 40
+  dagger_beta: 0.5
+  value_epochs: 10
+  log_std_init_after: -1.5
+  eval_episodes: 20
+  finetune:
+    learning_rate: 1.0e-4
+    clip_range: 0.1
