@@ -169,3 +169,15 @@ def test_privileged_teacher_sees_the_oracle_while_the_student_sees_zeros():
     assert np.abs(ep["act"][:10]).max() > 0.05
     with pytest.raises(cfgmod.ConfigError, match="teacher_localization"):
         cfgmod.resolve({"imitation": {"teacher_localization": "psychic"}}, "ppo", ENV)
+
+
+def test_a_spent_time_budget_skips_dagger_and_the_check():
+    model, venv = _model_and_venv()
+    try:
+        icfg = immod.parse_config({"teacher": "stop", "episodes": 1, "epochs": 1,
+                                   "dagger_rounds": 2, "eval_episodes": 3, "value_epochs": 0})
+        stats = immod.pretrain(model, venv, ENV, {}, icfg, deadline=0.0, log=lambda m: None)
+    finally:
+        venv.close()
+    assert stats["demo_episodes"] == 1 and stats["dagger"] == []
+    assert stats["student_success_rate"] is None and stats["stopped_by_time_budget"]

@@ -404,12 +404,15 @@ def set_log_std(policy, value: float) -> None:
 
 # -- the whole pass ------------------------------------------------------------------------------
 def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, seed: int = 0,
-             workers: int = 1, log=print, data_path=None) -> dict[str, Any]:
+             workers: int = 1, log=print, data_path=None,
+             deadline: float | None = None) -> dict[str, Any]:
     """BC (+ DAgger) of ``model.policy`` from ``icfg.teacher``; sets ``venv``'s statistics.
 
     Returns the statistics recorded in the run's ``metrics.json`` under ``imitation``.
     ``data_path``: also save the labelled data set there (``.npz``: raw ``obs``, teacher
     ``act``, ``episode`` index, per-episode ``success`` and ``round``, 0 = demonstrations).
+    ``deadline`` (a ``time.perf_counter()`` value): no DAgger round and no student check starts
+    after it (the demonstrations themselves always complete).
     """
     t0 = time.perf_counter()
     policy = model.policy
@@ -440,7 +443,12 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
     losses = fit(0)
     rounds: list[dict[str, Any]] = []
     next_seed = base + icfg.episodes
+    over_budget = False
     for k in range(1, icfg.dagger_rounds + 1):
+        if deadline is not None and time.perf_counter() > deadline:
+            over_budget = True
+            log(f"imitation: time budget spent; skipping DAgger rounds {k}..{icfg.dagger_rounds}")
+            break
         beta = icfg.dagger_beta**k
         student = _student(policy, venv)
         eps = rollouts(env_id, env_kwargs, icfg.teacher,
@@ -475,7 +483,11 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
                                  icfg.learning_rate, seed)
     set_log_std(policy, icfg.log_std_init_after)
     student_success = None
-    if icfg.eval_episodes:
+    checks: list[dict[str, Any]] = []
+    if icfg.eval_episodes and deadline is not None and time.perf_counter() > deadline:
+        over_budget = True
+        log("imitation: time budget spent; skipping the student check")
+    elif icfg.eval_episodes:
         sb = seed + STUDENT_SEED_OFFSET
         checks = rollouts(env_id, env_kwargs, icfg.teacher, range(sb, sb + icfg.eval_episodes),
                           workers, student=_student(policy, venv), beta=0.0, label=False)
@@ -484,7 +496,7 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
             f"over {len(checks)} episodes")
     # PPO's own optimizer is untouched (BC used its own Adam)
     steps = sum(len(ep["rew"]) for ep in demos) + sum(r["steps"] for r in rounds)
-    steps += sum(len(ep["rew"]) for ep in checks) if icfg.eval_episodes else 0
+    steps += sum(len(ep["rew"]) for ep in checks)
     return {
         "teacher": icfg.teacher,
         "teacher_localization": tloc or env_kwargs.get("localization", "estimate"),
@@ -499,7 +511,8 @@ def pretrain(model, venv, env_id: str, env_kwargs: dict, icfg: ImitationConfig, 
         "value_loss": round(value_losses[-1], 6) if value_losses else None,
         "dagger": rounds,
         "student_success_rate": student_success,
-        "student_eval_episodes": icfg.eval_episodes,
+        "student_eval_episodes": len(checks),
+        "stopped_by_time_budget": over_budget,
         "log_std_after": icfg.log_std_init_after,
         "env_steps": int(steps),
         "wall_time_s": round(time.perf_counter() - t0, 1),

@@ -159,7 +159,9 @@ def train(
     keys, or the defaults); a mapping replaces section keys. With imitation the policy is first
     behaviour-cloned (+ DAgger) from the teacher (:mod:`touchloc.training.imitation`), the
     clone is saved in ``<run>/bc/`` (a policy directory of its own), then PPO fine-tunes it
-    with the section's ``finetune`` keys applied. ``max_minutes`` counts the imitation time too.
+    with the section's ``finetune`` keys applied. ``max_minutes`` counts the imitation time too:
+    no DAgger round (nor the clone's check) starts after half of it, so PPO keeps some time
+    (the demonstrations always complete).
     """
     algo = algo.lower()
     cls = cfgmod.algo_class(algo)
@@ -248,6 +250,8 @@ def train(
                 icfg, seed=seed, workers=n_envs,
                 log=lambda m: print(m, file=sys.stderr, flush=True),
                 data_path=run_dir / "imitation_data.npz",
+                # DAgger rounds and the clone's check start only in the first half of the budget
+                deadline=t_start + 30.0 * max_minutes if max_minutes else None,
             )
             _save_bc(run_dir, model, venv, resolved)
             if max_minutes:
