@@ -150,6 +150,7 @@ def planar_run(tmp_path_factory):
         env_id, "ppo", timesteps=512, seed=1, out=out, n_envs=1, localization="oracle",
         overrides={"n_steps": 256, "batch_size": 64, "n_epochs": 1},
         eval_freq=10_000, eval_episodes=1, checkpoint_freq=0, progress=False,
+        imitation=False,  # the shipped config's imitation section takes minutes
     )
 
 
