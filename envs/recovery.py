@@ -189,6 +189,12 @@ class RecoveryEnv(gym.Env):
                       false_alarm_rate=FALSE_ALARM, **kw)
             if localization == "estimate" else None
         )
+        if self.localizer is not None:
+            # a throwaway query loads the compiled search now, not at the first contact
+            # (~70 ms once per process)
+            self.localizer.localize(np.zeros(self.model.n_joints),
+                                    np.ones(self.model.n_joints), force=True)
+            self.localizer.reset()
         chain = self.model.chain
         if tuple(chain.joint_names) != tuple(self.arm.joint_names):
             raise RuntimeError(
