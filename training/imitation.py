@@ -336,25 +336,21 @@ def _mean_action(policy, obs):
     return policy.action_net(latent_pi)
 
 
-def fit_actor(policy, obs: np.ndarray, act: np.ndarray, epochs: int, batch_size: int,
-              lr: float, seed: int = 0) -> list[float]:
-    """BC: regress the actor's mean action on ``act``; returns the loss after each epoch."""
+def _regress(policy, params: list, X: np.ndarray, Y: np.ndarray, predict, epochs: int,
+             batch_size: int, lr: float, rng: np.random.Generator) -> list[float]:
+    """Adam on the mean squared error of ``predict(X[b])`` against ``Y[b]`` over ``params``
+    (duplicates dropped), gradient norm clipped at 1; the loss after each epoch."""
     import torch
 
-    params = (list(policy.features_extractor.parameters())
-              + list(policy.pi_features_extractor.parameters())
-              + list(policy.mlp_extractor.policy_net.parameters())
-              + list(policy.action_net.parameters()))
     params = list({id(p): p for p in params}.values())
     opt = torch.optim.Adam(params, lr=lr)
-    rng = np.random.default_rng(seed)
-    O, A = torch.as_tensor(obs), torch.as_tensor(act)
+    O, T = torch.as_tensor(X), torch.as_tensor(Y, dtype=torch.float32)
     losses = []
     policy.train()
     for _ in range(epochs):
         total = 0.0
         for b in _batches(len(O), batch_size, rng):
-            loss = ((_mean_action(policy, O[b]) - A[b]) ** 2).mean()
+            loss = ((predict(O[b]) - T[b]) ** 2).mean()
             opt.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -363,36 +359,32 @@ def fit_actor(policy, obs: np.ndarray, act: np.ndarray, epochs: int, batch_size:
         losses.append(total / len(O))
     policy.eval()
     return losses
+
+
+def fit_actor(policy, obs: np.ndarray, act: np.ndarray, epochs: int, batch_size: int,
+              lr: float, seed: int = 0) -> list[float]:
+    """BC: regress the actor's mean action on ``act``; returns the loss after each epoch."""
+    params = (list(policy.features_extractor.parameters())
+              + list(policy.pi_features_extractor.parameters())
+              + list(policy.mlp_extractor.policy_net.parameters())
+              + list(policy.action_net.parameters()))
+    return _regress(policy, params, obs, act, lambda o: _mean_action(policy, o), epochs,
+                    batch_size, lr, np.random.default_rng(seed))
 
 
 def fit_value(policy, obs: np.ndarray, returns: np.ndarray, epochs: int, batch_size: int,
               lr: float, seed: int = 0) -> list[float]:
     """Regress the value net on (normalized) Monte-Carlo returns; loss after each epoch."""
-    import torch
-
     params = (list(policy.vf_features_extractor.parameters())
               + list(policy.mlp_extractor.value_net.parameters())
               + list(policy.value_net.parameters()))
-    params = list({id(p): p for p in params}.values())
-    opt = torch.optim.Adam(params, lr=lr)
-    rng = np.random.default_rng(seed + 1)
-    O, G = torch.as_tensor(obs), torch.as_tensor(returns, dtype=torch.float32)
-    losses = []
-    policy.train()
-    for _ in range(epochs):
-        total = 0.0
-        for b in _batches(len(O), batch_size, rng):
-            features = policy.extract_features(O[b], policy.vf_features_extractor)
-            v = policy.value_net(policy.mlp_extractor.forward_critic(features)).squeeze(-1)
-            loss = ((v - G[b]) ** 2).mean()
-            opt.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-            total += float(loss.detach()) * len(b)
-        losses.append(total / len(O))
-    policy.eval()
-    return losses
+
+    def value(o):
+        features = policy.extract_features(o, policy.vf_features_extractor)
+        return policy.value_net(policy.mlp_extractor.forward_critic(features)).squeeze(-1)
+
+    return _regress(policy, params, obs, returns, value, epochs, batch_size, lr,
+                    np.random.default_rng(seed + 1))
 
 
 def set_log_std(policy, value: float) -> None:
