@@ -238,12 +238,6 @@ class RetreatLocalized(Baseline):
         self.rng = np.random.default_rng(self.seed)
 
     # -- kinematics ------------------------------------------------------------------------
-    def _world_points(self, Q: np.ndarray) -> np.ndarray:
-        """Control points (C, B·P, 3) m for configurations Q (C, n)."""
-        X = forward_kinematics(self.chain, Q)[:, self.roots]  # (C, B, 4, 4)
-        W = X[:, :, :3, :3] @ self.points_T + X[:, :, :3, 3:]  # (C, B, 3, P)
-        return W.transpose(0, 1, 3, 2).reshape(len(Q), -1, 3)
-
     def _clear(self, Q: np.ndarray, shrink: float, stop_at_first: bool,
                extra: float = 0.0) -> np.ndarray:
         # a shrunk ball stays tangent to the surface at the contact point
@@ -400,7 +394,6 @@ class RetreatLocalized(Baseline):
         X = forward_kinematics(self.chain, o["q"])[self.roots[body]]
         self.contact = (body, p_W, n_W, force)
         self.p_B = X[:3, :3].T @ (p_W - X[:3, 3])
-        self.p_start = p_W
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         o = self.parse(obs)
