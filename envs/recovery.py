@@ -95,7 +95,7 @@ _GEOMETRY: dict[str, ArmGeometry] = {}
 def robot_model(urdf: Path, surface: str, in_plane: bool = False) -> RobotModel:
     """The localizer's model of ``urdf`` (cached per process: meshes take a while).
 
-    ``in_plane``: keep only faces whose normal is within 60° of the xy-plane (body frames),
+    ``in_plane``: keep only faces whose normal is within 30° of the xy-plane (body frames),
     for a planar arm whose obstacles sit in its plane. Without it a cap face wins: its friction
     cone, with a large enough normal force along z (which no z-axis joint feels), holds every
     in-plane force, so it explains any τ as well as the true side face.

@@ -191,12 +191,15 @@ class RetreatLocalized(Baseline):
 
     ``radius``: m, the obstacle is modelled as a ball of this radius behind each localized
     contact point (tangent to the surface there); ``margin``: m of extra clearance required
-    from the ball; ``retreat_distance``: m the contact point backs off before planning.
+    from the ball; ``retreat_distance``: m the contact point backs off before planning;
+    ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
+    within ``slow_within`` m beyond a ball's margin.
     """
 
     def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.03,
                  retreat_distance: float = 0.05, retreat_speed: float = 0.15,
-                 follow_speed: float = 0.9, plans: int = 4, point_spacing: float = 0.02,
+                 follow_speed: float = 0.9, near_speed: float = 0.6,
+                 slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
                  max_points: int = 192, seed: int = 0) -> None:
         self.radius = float(radius)
         self.margin = float(margin)
@@ -204,8 +207,8 @@ class RetreatLocalized(Baseline):
         self.retreat_speed = float(retreat_speed)
         self.follow_speed = float(follow_speed)
         self.plans = int(plans)
-        self.near_speed = 0.6
-        self.slow_within = 0.03  # m beyond the margin
+        self.near_speed = float(near_speed)
+        self.slow_within = float(slow_within)
         self.model = robot_model(robot.urdf, "collision")
         self.chain = self.model.chain
         self.seed = seed
