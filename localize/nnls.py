@@ -157,37 +157,107 @@ def _kernels(R: int):
 
 
     @njit(cache=True)
+    def _mgs_add(At, j, k, Lm, y, rb):
+        """Append unit column ``At[j]`` to the passive set's modified Gram–Schmidt
+        factorization of k columns (Q rows in ``Lm[:k, :r]``, R[a, c] in ``Lm[a, r + c]``) and
+        project it out of rb (b minus its projection on the first k columns: y[k] = q·rb).
+        False (nothing changed) when the column is within DEPENDENT of their span.
+
+        Appending in the passive set's order gives, bit for bit, the factorization that
+        :func:`_passive_solve` computes from scratch in that order; only the new column costs
+        (O(k r) instead of O(k² r) per Lawson–Hanson step)."""
+        r = At.shape[1] if R == 0 else R
+        for p in range(r):
+            Lm[k, p] = At[j, p]
+        for i in range(k):
+            s = 0.0
+            for p in range(r):
+                s += Lm[i, p] * Lm[k, p]
+            Lm[i, r + k] = s
+            for p in range(r):
+                Lm[k, p] -= s * Lm[i, p]
+        nrm = 0.0
+        for p in range(r):
+            nrm += Lm[k, p] * Lm[k, p]
+        nrm = np.sqrt(nrm)
+        if nrm <= DEPENDENT:
+            return False
+        Lm[k, r + k] = nrm
+        inv = 1.0 / nrm
+        for p in range(r):
+            Lm[k, p] *= inv
+        s = 0.0
+        for p in range(r):
+            s += Lm[k, p] * rb[p]
+        y[k] = s
+        for p in range(r):
+            rb[p] -= s * Lm[k, p]
+        return True
+
+    @njit(cache=True)
+    def _back_solve(Lm, y, k, r, z):
+        # z[:k] = R⁻¹ y (R upper triangular in Lm[:k, r:r + k])
+        for i in range(k - 1, -1, -1):
+            s = y[i]
+            for j in range(i + 1, k):
+                s -= Lm[i, r + j] * z[j]
+            z[i] = s / Lm[i, r + i]
+
+    @njit(cache=True)
+    def _refactor(At, b, idx, k, Lm, y, rb, passive, x):
+        """Factor the passive columns ``idx[:k]`` afresh in their order; a column found
+        dependent (rounding, after others left) leaves the passive set. Returns the count."""
+        r = At.shape[1] if R == 0 else R
+        for p in range(r):
+            rb[p] = b[p]
+        n = 0
+        for i in range(k):
+            j = idx[i]
+            if _mgs_add(At, j, n, Lm, y, rb):
+                idx[n] = j
+                n += 1
+            else:
+                passive[j] = False
+                x[j] = 0.0
+        return n
+
+    @njit(cache=True)
     def _lawson_hanson(At, m, b, x, norms, lim, tol, zero_tol, res, passive, blocked, idx, Lm, y,
                        z, init, n_init):
         """Lawson–Hanson on unit columns At[:m] (zero ones, ``norms`` ≤ lim, never used) from
-        the passive guess ``init[:n_init]``; fills x, res = b − Ax, passive; returns ||res||²."""
+        the passive guess ``init[:n_init]``; fills x, res = b − Ax, passive; returns ||res||².
+
+        The passive set is kept as a list in order of entry (``idx[:k]``) with its
+        Gram–Schmidt factorization updated as columns enter (:func:`_mgs_add`) and
+        recomputed only when some leave."""
         r = At.shape[1] if R == 0 else R
+        rb = np.empty(r)
         for j in range(m):
             x[j] = 0.0
             passive[j] = False
             blocked[j] = norms[j] <= lim  # unusable columns stay blocked for good
         for i in range(r):
             res[i] = b[i]
+            rb[i] = b[i]
         k = 0
         if n_init > 0:
+            # the guess, factored in its order (a dependent or oversized guess: start cold)
+            ok = True
             for i in range(n_init):
                 j = init[i]
-                if 0 <= j < m and not blocked[j]:
+                if 0 <= j < m and not blocked[j] and not passive[j]:
+                    if k >= r or not _mgs_add(At, j, k, Lm, y, rb):
+                        ok = False
+                        break
                     passive[j] = True
-            while True:
+                    idx[k] = j
+                    k += 1
+            if not ok:
+                for i in range(k):
+                    passive[idx[i]] = False
                 k = 0
-                for j in range(m):
-                    if passive[j]:
-                        idx[k] = j
-                        k += 1
-                if k == 0:
-                    break
-                if k > r or not _passive_solve(At, b, idx, k, Lm, y, z):
-                    # a dependent guess: start cold
-                    for i in range(k):
-                        passive[idx[i]] = False
-                    k = 0
-                    break
+            while k > 0:
+                _back_solve(Lm, y, k, r, z)
                 neg = False
                 for i in range(k):
                     if z[i] <= zero_tol:
@@ -197,6 +267,15 @@ def _kernels(R: int):
                     for i in range(k):
                         x[idx[i]] = z[i]
                     break
+                n = 0
+                for i in range(k):
+                    if passive[idx[i]]:
+                        idx[n] = idx[i]
+                        n += 1
+                k = _refactor(At, b, idx, n, Lm, y, rb, passive, x)
+            if k == 0:
+                for i in range(r):
+                    rb[i] = b[i]
             for i in range(r):
                 s = b[i]
                 for p in range(k):
@@ -216,70 +295,66 @@ def _kernels(R: int):
                     jbest = j
             if jbest < 0:
                 break
-            passive[jbest] = True
             moved = False
-            for _inner in range(m + 1):
-                k = 0
-                for j in range(m):
-                    if passive[j]:
-                        idx[k] = j
-                        k += 1
-                if not _passive_solve(At, b, idx, k, Lm, y, z):
-                    # dependent on the passive set: cannot improve along it now
-                    passive[jbest] = False
-                    blocked[jbest] = True
-                    k = 0
-                    for j in range(m):
-                        if passive[j]:
-                            idx[k] = j
-                            k += 1
-                    break
-                allpos = True
-                for i in range(k):
-                    if z[i] <= 0.0:
-                        allpos = False
-                        break
-                if allpos:
+            if k < r and _mgs_add(At, jbest, k, Lm, y, rb):
+                passive[jbest] = True
+                idx[k] = jbest
+                k += 1
+                for _inner in range(m + 1):
+                    _back_solve(Lm, y, k, r, z)
+                    allpos = True
                     for i in range(k):
-                        x[idx[i]] = z[i]
+                        if z[i] <= 0.0:
+                            allpos = False
+                            break
+                    if allpos:
+                        for i in range(k):
+                            x[idx[i]] = z[i]
+                        moved = True
+                        break
+                    # step towards z until the first coefficient hits zero; only that one
+                    # and coefficients at or below zero leave (a tolerance here would also
+                    # evict the column just added when the step is short, and block it: a
+                    # premature stop)
+                    alpha = np.inf
+                    jmin = -1
+                    for i in range(k):
+                        if z[i] <= 0.0:
+                            d = x[idx[i]] - z[i]
+                            if d > 0.0:
+                                a = x[idx[i]] / d
+                                if a < alpha:
+                                    alpha = a
+                                    jmin = idx[i]
+                    if not np.isfinite(alpha):
+                        alpha = 0.0
+                    n = 0
+                    for i in range(k):
+                        j = idx[i]
+                        x[j] += alpha * (z[i] - x[j])
+                        if x[j] <= 0.0 or j == jmin:
+                            x[j] = 0.0
+                            passive[j] = False
+                        else:
+                            idx[n] = j
+                            n += 1
                     moved = True
-                    break
-                # step towards z until the first coefficient hits zero; only that one and
-                # coefficients at or below zero leave (a tolerance here would also evict the
-                # column just added when the step is short, and block it: a premature stop)
-                alpha = np.inf
-                jmin = -1
-                for i in range(k):
-                    if z[i] <= 0.0:
-                        d = x[idx[i]] - z[i]
-                        if d > 0.0:
-                            a = x[idx[i]] / d
-                            if a < alpha:
-                                alpha = a
-                                jmin = idx[i]
-                if not np.isfinite(alpha):
-                    alpha = 0.0
-                for i in range(k):
-                    j = idx[i]
-                    x[j] += alpha * (z[i] - x[j])
-                    if x[j] <= 0.0 or j == jmin:
-                        x[j] = 0.0
-                        passive[j] = False
-                moved = True
+                    k = _refactor(At, b, idx, n, Lm, y, rb, passive, x)
+                    if k == 0:
+                        break
             for i in range(r):
                 res[i] = b[i]
             for p in range(k):
                 j = idx[p]
-                if passive[j]:
-                    xj = x[j]
-                    for i in range(r):
-                        res[i] -= At[j, i] * xj
+                xj = x[j]
+                for i in range(r):
+                    res[i] -= At[j, i] * xj
             if moved:
                 for j in range(m):
                     if norms[j] > lim:
                         blocked[j] = False
-                if not passive[jbest]:
-                    blocked[jbest] = True
+            if not passive[jbest]:
+                blocked[jbest] = True
         res2 = 0.0
         for i in range(r):
             res2 += res[i] * res[i]

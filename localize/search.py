@@ -144,25 +144,25 @@ def _face_cols(Mb, r, tri, dirs, nrm, kappa, An):
     ``contact.point_generators`` (corner, edge, torsion sign); returns ncol."""
     m = dirs.shape[0]
     soft = kappa > 0.0
-    col = 0
-    for j in range(3):
-        vx, vy, vz = tri[j, 0], tri[j, 1], tri[j, 2]
+    S = 2 if soft else 1
+    # column (j, e, s) = u_e + B_e v_j + s·κ·Mm n (see _node_cols)
+    for i in range(r):
+        tn = 0.0
+        if soft:
+            tn = kappa * (Mb[i, 3] * nrm[0] + Mb[i, 4] * nrm[1] + Mb[i, 5] * nrm[2])
         for e in range(m):
             dx, dy, dz = dirs[e, 0], dirs[e, 1], dirs[e, 2]
-            mx = vy * dz - vz * dy
-            my = vz * dx - vx * dz
-            mz = vx * dy - vy * dx
-            for sg in range(2 if soft else 1):
-                s = 0.0
+            u = Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
+            b0 = Mb[i, 5] * dy - Mb[i, 4] * dz
+            b1 = Mb[i, 3] * dz - Mb[i, 5] * dx
+            b2 = Mb[i, 4] * dx - Mb[i, 3] * dy
+            for j in range(3):
+                v = u + b0 * tri[j, 0] + b1 * tri[j, 1] + b2 * tri[j, 2]
+                col = (j * m + e) * S
+                An[col, i] = v + tn
                 if soft:
-                    s = kappa if sg == 0 else -kappa
-                ax = mx + s * nrm[0]
-                ay = my + s * nrm[1]
-                az = mz + s * nrm[2]
-                for i in range(r):
-                    An[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
-                                  + Mb[i, 3] * ax + Mb[i, 4] * ay + Mb[i, 5] * az)
-                col += 1
+                    An[col + 1, i] = v - tn
+    col = 3 * m * S
     return col
 
 
@@ -170,18 +170,19 @@ def _face_cols(Mb, r, tri, dirs, nrm, kappa, An):
 def _node_cols(Mb, r, corners, dirs, ndir, soft, An):
     """Columns of a node's bounding cone: 8 corners × ndir edges (+ ±pure moments for soft
     contacts, which contain every torsional moment); returns ncol."""
-    col = 0
-    for j in range(8):
-        vx, vy, vz = corners[j, 0], corners[j, 1], corners[j, 2]
-        for e in range(ndir):
-            dx, dy, dz = dirs[e, 0], dirs[e, 1], dirs[e, 2]
-            mx = vy * dz - vz * dy
-            my = vz * dx - vx * dz
-            mz = vx * dy - vy * dx
-            for i in range(r):
-                An[col, i] = (Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
-                              + Mb[i, 3] * mx + Mb[i, 4] * my + Mb[i, 5] * mz)
-            col += 1
+    # column (j, e) = Mf d_e + Mm (c_j × d_e) = u_e + B_e c_j with u_e = Mf d_e and
+    # B_e = −Mm [d_e]×: per edge 6 + 18 numbers, per column 18 multiply-adds (not 42)
+    for e in range(ndir):
+        dx, dy, dz = dirs[e, 0], dirs[e, 1], dirs[e, 2]
+        for i in range(r):
+            u = Mb[i, 0] * dx + Mb[i, 1] * dy + Mb[i, 2] * dz
+            b0 = Mb[i, 5] * dy - Mb[i, 4] * dz
+            b1 = Mb[i, 3] * dz - Mb[i, 5] * dx
+            b2 = Mb[i, 4] * dx - Mb[i, 3] * dy
+            for j in range(8):
+                An[j * ndir + e, i] = (u + b0 * corners[j, 0] + b1 * corners[j, 1]
+                                       + b2 * corners[j, 2])
+    col = 8 * ndir
     if soft:
         for a in range(3):
             for sg in range(2):
