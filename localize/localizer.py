@@ -432,8 +432,10 @@ class Localizer:
         self._links, self._face_link = np.unique(self._link_names.astype(str),
                                                  return_inverse=True)
         self._face_link = self._face_link.astype(np.int64).ravel()
+        self._link_str = [str(x) for x in self._links]
         self._obs_links = [(bi, lk) for bi, k in enumerate(ix.bodies)
                            for lk in model.bodies[k].links]
+        self._obs_cache: dict[bytes, dict[str, str]] = {}
         if strategy == "hierarchical":
             H = int(heap_budget)
             self._hk = np.zeros(H)
@@ -606,29 +608,12 @@ class Localizer:
         cells = self._cells[:n_cells].copy()
         ckey = self._cell_key[:n_cells].copy()
         truncated = status == search.TRUNCATED
-        # the frontier left in the heap: pending faces (exact) and nodes (bounded) under thr
-        pend_faces = np.zeros(0, dtype=np.int64)
-        pend_nodes = np.zeros(0, dtype=np.int64)
-        pf_r2 = pn_key = np.zeros(0)
-        if want and size:
-            keys, items = self._hk[:size], self._hi[:size]
-            under = keys <= thr
-            it, kk = items[under], keys[under]
-            fsel = it < 0
-            pend_faces = self._pool_face[-it[fsel] - 1]
-            pf_r2 = kk[fsel]
-            pend_nodes, pn_key = it[~fsel], kk[~fsel]
-        nl = len(self._links)
-        wf = ix.area[g[:n_in]] * np.exp(-0.5 * (r2[:n_in] - best))
-        lo = np.bincount(self._face_link[g[:n_in]], wf, minlength=nl)
-        if len(pend_faces):
-            lo += np.bincount(self._face_link[pend_faces],
-                              ix.area[pend_faces] * np.exp(-0.5 * (pf_r2 - best)), minlength=nl)
-        nodes = np.concatenate([cells, pend_nodes])
-        hi = lo.copy()
-        if len(nodes):
-            wn = ix.node_area[nodes] * np.exp(-0.5 * (np.concatenate([ckey, pn_key]) - best))
-            hi += np.bincount(self._node_link[nodes], wn, minlength=nl)
+        # the frontier left in the heap (pending faces: exact keys, nodes: bounds) under thr,
+        # the per-link mass bounds and the cells' points, in one compiled pass
+        lo, hi, pend_faces, nodes, possible, cpts = search.assemble(
+            self._hk, self._hi, size, thr, want, self._pool_face, g, r2, n_in, best, cells,
+            ckey, ix.area, self._face_link, ix.node_area, self._node_link, self._node_body,
+            ix.node_cen, ix.start, ix.end, self._X, len(self._links))
         stats = {"nnls_solves": float(solves), "nodes_expanded": float(expanded),
                  "faces": float(len(ix.face_body)), "emitted": float(n_emit),
                  "cells": float(n_cells), "solves_exact": float(solves_exact)}
@@ -640,16 +625,19 @@ class Localizer:
                 sel_args = self._best_on_body(bsel, g, r2, beta, cells, ckey, band)
                 stats["nnls_solves"] += self._counters[3] if sel_args[3] else 0.0
                 sel_args = sel_args[:3]
+        n_top = top.stop
+        n_list = min(n_in, max(self.max_region - n_cells, 0)) if region else 0
+        # world points of the top faces and of the listed region faces: both prefixes of g
+        pts = self.points(g[:max(n_top, n_list)], beta[:max(n_top, n_list)])
         if region:
-            n_list = min(n_in, max(self.max_region - n_cells, 0))
-            possible = int((ix.end[nodes] - ix.start[nodes]).sum()) if len(nodes) else 0
             unres = _Unlisted(self, np.concatenate([g[n_list:n_in], pend_faces]), nodes)
-            reg = self._region(g[:n_list], beta[:n_list], cells, n_in + len(pend_faces),
-                               possible, truncated or n_list < n_in, unres)
+            reg = self._region(g[:n_list], None, cells, n_in + len(pend_faces), int(possible),
+                               truncated or n_list < n_in, unres, face_points=pts[0][:n_list],
+                               cell_points=cpts)
         else:
             reg = self._empty_region()
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats)
+                            stats, points=tuple(p[:n_top] for p in pts))
 
     def _search(self, roots, k_min, want_region, band):
         ix = self.index
@@ -744,13 +732,16 @@ class Localizer:
                                out_f, out_n)
         return out_p, out_f, out_n
 
-    def _region(self, faces, beta, cells, count, possible, truncated, unresolved) -> Region:
+    def _region(self, faces, beta, cells, count, possible, truncated, unresolved,
+                face_points=None, cell_points=None) -> Region:
         ix = self.index
-        fp, _, _ = self.points(faces, beta)
+        fp = self.points(faces, beta)[0] if face_points is None else face_points
         if len(cells):
-            cb = self._node_body[cells]
-            X = self._X[cb]
-            cp = np.einsum("kij,kj->ki", X[:, :3, :3], ix.node_cen[cells]) + X[:, :3, 3]
+            if cell_points is None:
+                X = self._X[self._node_body[cells]]
+                cp = np.einsum("kij,kj->ki", X[:, :3, :3], ix.node_cen[cells]) + X[:, :3, 3]
+            else:
+                cp = cell_points
             rep = ix.node_rep[cells]
             allg = np.concatenate([faces, rep])
             pts = np.vstack([fp, cp])
@@ -770,16 +761,20 @@ class Localizer:
         return Region(np.zeros((0, 3)), [], np.zeros(0, dtype=np.int64), 0, False,
                       self.region_threshold, sizes=np.zeros(0, dtype=np.int64))
 
-    def _hyps(self, g, r2, beta) -> list[Hypothesis]:
+    def _hyps(self, g, r2, beta, points=None) -> list[Hypothesis]:
         ix = self.index
         g = np.asarray(g, dtype=np.int64)
-        p, f, nrm = self.points(g, beta)
-        pv = chdtrc(self.model.n_joints, r2)
+        p, f, nrm = self.points(g, beta) if points is None else points
+        pv = chdtrc(self.model.n_joints, r2).tolist()
         names = self._body_names
-        return [Hypothesis(link=str(self._link_names[gi]), body=names[ix.face_body[gi]],
-                           face=int(ix.face_id[gi]), residual=float(r2[i]), point_world=p[i],
-                           normal_world=nrm[i], force_world=f[i], p_value=float(pv[i]))
-                for i, gi in enumerate(g)]
+        links = self._link_names[g].tolist()
+        bodies = ix.face_body[g].tolist()
+        faces = ix.face_id[g].tolist()
+        res = np.asarray(r2, dtype=float).tolist()
+        return [Hypothesis(link=str(links[i]), body=names[bodies[i]], face=faces[i],
+                           residual=res[i], point_world=p[i], normal_world=nrm[i],
+                           force_world=f[i], p_value=pv[i])
+                for i in range(len(g))]
 
     @staticmethod
     def _first_entry(hyps: list[Hypothesis], n_tie: int) -> list[Hypothesis]:
@@ -797,8 +792,9 @@ class Localizer:
         return hyps
 
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats) -> Estimate:
-        hyps = self._first_entry(self._hyps(top, top_r2, top_beta), min(n_tie, len(top)))
+                stats, points=None) -> Estimate:
+        hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
+                                 min(n_tie, len(top)))
         optimum = hyps[0]
         if sel is not None and sel[0] is not None:
             cand = self._first_entry(self._hyps(*sel), len(sel[0]))
@@ -809,15 +805,26 @@ class Localizer:
         total = float(hi.sum())
         evidence = {}
         if total > 0:
-            for k in np.flatnonzero(hi > 0):
-                evidence[str(self._links[k])] = (float(lo[k] / total), float(hi[k] / total))
+            lo_s, hi_s, names = (lo / total).tolist(), (hi / total).tolist(), self._link_str
+            evidence = {names[k]: (lo_s[k], hi_s[k]) for k in range(len(names))
+                        if hi_s[k] > 0}
         stats["evidence_scale"] = total
         for h in hyps:
             h.confidence = evidence.get(h.link, (0.0, 0.0))[1]
-        rk = self._rank
-        obs = {lk: _observability(int(rk[bi])) for bi, lk in self._obs_links}
+        obs = self._observability()
         return Estimate(True, stat, self.detect_threshold, hyps[0], hyps, region, obs, stats,
                         optimum=optimum, evidence=evidence)
+
+    def _observability(self) -> dict[str, str]:
+        """Per link, its observability at the prepared q (a fresh dict, cached per ranks)."""
+        key = self._rank.tobytes()
+        obs = self._obs_cache.get(key)
+        if obs is None:
+            rk = self._rank
+            obs = {lk: _observability(int(rk[bi])) for bi, lk in self._obs_links}
+            if len(self._obs_cache) < 64:
+                self._obs_cache[key] = obs
+        return dict(obs)
 
     def _empty(self, stat: float, t0: float) -> Estimate:
         return Estimate(False, stat, self.detect_threshold, None, [], self._empty_region(), {},

@@ -664,3 +664,69 @@ def solve_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, r2, be
         _face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
         r2[k] = nnls_inplace6(An, ncol, t[b], beta[k], norms, res, w, pas, blk, idx, Lm, y,
                              z) + perp2[b]
+
+
+@njit(cache=True)
+def assemble(hk, hitem, size, thr, want, pool_face, g, r2, n_in, best, cells, ckey, area,
+             face_link, node_area, node_link, node_body, node_cen, start, end, X, nl):
+    """What the localizer reports after :func:`branch_and_bound`, in one compiled pass.
+
+    The frontier left in the heap (``hk``/``hitem``, ``size`` entries) under ``thr`` (when
+    ``want``): pending faces (global ids, exact keys) and nodes (bounded keys). Per link
+    (``nl`` links) the posterior mass bounds: lo (nl,) = Σ area·exp(−(r² − best)/2) over the
+    emitted faces ``g[:n_in]`` and the pending faces, hi (nl,) = lo plus the same over the
+    region cells ``cells`` (keys ``ckey``) and the pending nodes (their area, bound). Returns
+    (lo, hi, pending faces, nodes = cells then pending nodes, faces under those nodes, world
+    points (len(cells), 3) of the cells' area-weighted centroids)."""
+    npf = 0
+    npn = 0
+    if want:
+        for i in range(size):
+            if hk[i] <= thr:
+                if hitem[i] < 0:
+                    npf += 1
+                else:
+                    npn += 1
+    nc = cells.shape[0]
+    pend = np.empty(npf, dtype=np.int64)
+    pkey = np.empty(npf)
+    nodes = np.empty(nc + npn, dtype=np.int64)
+    nkey = np.empty(nc + npn)
+    for i in range(nc):
+        nodes[i] = cells[i]
+        nkey[i] = ckey[i]
+    a = 0
+    b = nc
+    if want:
+        for i in range(size):
+            if hk[i] <= thr:
+                it = hitem[i]
+                if it < 0:
+                    pend[a] = pool_face[-it - 1]
+                    pkey[a] = hk[i]
+                    a += 1
+                else:
+                    nodes[b] = it
+                    nkey[b] = hk[i]
+                    b += 1
+    lo = np.zeros(nl)
+    for i in range(n_in):
+        lo[face_link[g[i]]] += area[g[i]] * np.exp(-0.5 * (r2[i] - best))
+    for i in range(npf):
+        lo[face_link[pend[i]]] += area[pend[i]] * np.exp(-0.5 * (pkey[i] - best))
+    hi = lo.copy()
+    possible = 0
+    for i in range(nc + npn):
+        nd = nodes[i]
+        hi[node_link[nd]] += node_area[nd] * np.exp(-0.5 * (nkey[i] - best))
+        possible += end[nd] - start[nd]
+    cp = np.empty((nc, 3))
+    for i in range(nc):
+        nd = cells[i]
+        bb = node_body[nd]
+        for r in range(3):
+            s = X[bb, r, 3]
+            for c in range(3):
+                s += X[bb, r, c] * node_cen[nd, c]
+            cp[i, r] = s
+    return lo, hi, pend, nodes, possible, cp
