@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
             from touchloc.training.policy import load_policy
 
             policy = load_policy(args.env if args.policy == "default" else args.policy)
+            policy.bind(u.robot_info)
             name = f"policy {args.policy}"
         else:
             policy = make_baseline("retreat_localized", u.robot_info)

@@ -132,8 +132,11 @@ def test_shipped_configs_are_valid():
     import touchloc.training
 
     root = Path(touchloc.training.__file__).parent / "configs"
+    import re
+
     for path in sorted(root.glob("*.yaml")):
-        env, _, algo = path.stem.rpartition("-")
+        # <Env>-<algo>[-<variant>].yaml
+        env, algo = re.fullmatch(r"(.+-v\d+)-(ppo|sac)(?:-[a-z]+)?", path.stem).groups()
         cfg = cfgmod.load(path, algo, f"touchloc/{env}")
         cfgmod.algo_kwargs(cfg)
         assert cfg.n_envs <= 2  # the shared 2-core machine
@@ -176,7 +179,12 @@ def test_shipped_policies_load_and_act():
     for path in found:
         assert (path / "model.zip").stat().st_size < 2_000_000, path
         policy = SB3Policy(path)
-        obs = np.zeros(policy.model.observation_space.shape, np.float32)
+        import gymnasium as gym
+
+        env = gym.make(policy.env_id)
+        obs, info = env.reset(seed=0)
+        env.close()
+        policy.reset(info)
         action = policy.act(obs)
         assert action.shape == policy.model.action_space.shape
         assert np.all(np.abs(action) <= 1.0 + 1e-6)

@@ -193,15 +193,19 @@ class RetreatLocalized(Baseline):
     contact point (tangent to the surface there); ``margin``: m of extra clearance required
     from the ball; ``retreat_distance``: m the contact point backs off before planning;
     ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
-    within ``slow_within`` m beyond a ball's margin.
+    within ``slow_within`` m beyond a ball's margin; ``widen``: rad the RRT's sampling box
+    extends beyond q and the goal, tried in turn (a planar arm must fold to pass its tip
+    around what it touched: more than 1 rad away).
     """
 
     def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.03,
                  retreat_distance: float = 0.05, retreat_speed: float = 0.15,
                  follow_speed: float = 0.9, near_speed: float = 0.6,
                  slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
-                 max_points: int = 192, seed: int = 0) -> None:
+                 max_points: int = 192, widen: tuple[float, ...] = (1.0, np.pi),
+                 seed: int = 0) -> None:
         self.radius = float(radius)
+        self.widen = tuple(float(w) for w in widen)
         self.margin = float(margin)
         self.retreat_distance = float(retreat_distance)
         self.retreat_speed = float(retreat_speed)
@@ -278,16 +282,21 @@ class RetreatLocalized(Baseline):
             a, b = self._escape(q, shrink), self._escape(goal, shrink)
             if a is None or b is None:
                 continue
-            # RRT paths wander: keep the shortest of a few, each shortcut
+            # RRT paths wander: keep the shortest of a few, each shortcut. Sample near q and
+            # the goal first; a detour may need a big reconfiguration (a planar arm folds to
+            # pass its tip around what it touched), so widen the box before shrinking a ball
             best, best_len = None, np.inf
-            for _ in range(self.plans):
-                path = self._rrt_connect(a, b, shrink)
-                if path is None:
-                    break  # a failure here is not luck: shrink instead
-                path = self._shortcut(path, shrink)
-                length = _path_time(path)
-                if length < best_len:
-                    best, best_len = path, length
+            for widen in self.widen:
+                for _ in range(self.plans):
+                    path = self._rrt_connect(a, b, shrink, widen=widen)
+                    if path is None:
+                        break  # a failure here is not luck: widen or shrink instead
+                    path = self._shortcut(path, shrink)
+                    length = _path_time(path)
+                    if length < best_len:
+                        best, best_len = path, length
+                if best is not None:
+                    break
             if best is not None:
                 path = ([q] if a is not q else []) + best + ([goal] if b is not goal else [])
                 self.stats.update(shrink=shrink, waypoints=len(path) - 1,
@@ -307,13 +316,14 @@ class RetreatLocalized(Baseline):
                 return V[np.argmin(np.abs(V - q).max(axis=1))]
         return None
 
-    def _rrt_connect(self, a: np.ndarray, b: np.ndarray, shrink: float,
+    def _rrt_connect(self, a: np.ndarray, b: np.ndarray, shrink: float, widen: float = 1.0,
                      max_nodes: int = 3000, step: float = 0.2) -> list[np.ndarray] | None:
         """Bidirectional RRT (Kuffner & LaValle 2000) between a and b; the path (list of
-        configurations from a to b) or None. Samples a box around a and b widened by 1 rad."""
+        configurations from a to b) or None. Samples the box around a and b widened by
+        ``widen`` rad (inside the joint limits)."""
         n = len(a)
-        lo = np.maximum(np.minimum(a, b) - 1.0, self.lo)
-        hi = np.minimum(np.maximum(a, b) + 1.0, self.hi)
+        lo = np.maximum(np.minimum(a, b) - widen, self.lo)
+        hi = np.minimum(np.maximum(a, b) + widen, self.hi)
         trees = [(np.empty((max_nodes, n)), np.empty(max_nodes, np.int64), [1]),
                  (np.empty((max_nodes, n)), np.empty(max_nodes, np.int64), [1])]
         for (V, P, _), root in zip(trees, (a, b)):

@@ -21,7 +21,7 @@ import yaml
 
 ALGOS = ("ppo", "sac")
 # keys rl_zoo3 strips before building the algorithm; we support the ones that matter here
-ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize")
+ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper")
 # set by the trainer itself, so a config must not carry them
 RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 # what a run directory's config.yaml records beside the config; ignored when it is read back
@@ -45,6 +45,8 @@ class TrainConfig:
     )
     hyperparams: dict[str, Any] = field(default_factory=dict)
     source: str | None = None
+    #: gym wrappers around every env, zoo style: [(import path, kwargs), ...], innermost first
+    env_wrapper: list[tuple[str, dict[str, Any]]] = field(default_factory=list)
     #: the validated ``imitation:`` section (an ``ImitationConfig``), None: PPO from scratch
     imitation: Any = None
 
@@ -58,6 +60,8 @@ class TrainConfig:
             "normalize": None if self.normalize is None else dict(self.normalize),
             **self.hyperparams,
         }
+        if self.env_wrapper:
+            out["env_wrapper"] = [{path: dict(kw)} for path, kw in self.env_wrapper]
         if self.imitation is not None:
             out["imitation"] = self.imitation.as_dict()
         return out
@@ -188,10 +192,52 @@ def resolve(
         cfg.policy = str(data.pop("policy"))
     if "normalize" in data:
         cfg.normalize = _normalize(data.pop("normalize"), path)  # type: ignore[assignment]
+    if "env_wrapper" in data:
+        cfg.env_wrapper = env_wrappers(data.pop("env_wrapper"), path)
+        if cfg.env_wrapper and cfg.imitation is not None:
+            raise ConfigError(f"{path}: imitation and env_wrapper together are not supported "
+                              "(the teacher would act on the unwrapped env)")
     if cfg.n_envs < 1 or cfg.n_timesteps < 1:
         raise ConfigError(f"{path}: n_envs and n_timesteps must be positive")
     cfg.hyperparams = data
     return cfg
+
+
+def env_wrappers(value: Any, path: str = "<config>") -> list[tuple[str, dict[str, Any]]]:
+    """Validate a zoo ``env_wrapper`` value: ``"module.Class"``, ``{"module.Class": kwargs}``
+    or a list of them. Each class must import; returns [(import path, kwargs), ...]."""
+    import importlib
+
+    if value is None:
+        return []
+    items = value if isinstance(value, list) else [value]
+    out = []
+    for item in items:
+        if isinstance(item, str):
+            name, kwargs = item, {}
+        elif isinstance(item, Mapping) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            kwargs = dict(kwargs or {})
+        else:
+            raise ConfigError(f"{path}: env_wrapper entries must be 'module.Class' or "
+                              f"{{'module.Class': {{kwargs}}}}, got {item!r}")
+        module, _, cls = str(name).rpartition(".")
+        try:
+            getattr(importlib.import_module(module), cls)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise ConfigError(f"{path}: env_wrapper {name!r} cannot be imported: {exc}") from exc
+        out.append((str(name), kwargs))
+    return out
+
+
+def wrap(env: Any, wrappers: list[tuple[str, dict[str, Any]]]) -> Any:
+    """Apply ``env_wrappers`` output to an env, innermost first."""
+    import importlib
+
+    for name, kwargs in wrappers:
+        module, _, cls = name.rpartition(".")
+        env = getattr(importlib.import_module(module), cls)(env, **kwargs)
+    return env
 
 
 def parse_imitation(raw: Any, algo: str, path: str = "<config>",

@@ -64,6 +64,8 @@ def evaluate(
     try:
         if not hasattr(policy, "act"):
             policy = policy(env.unwrapped.robot_info)
+        elif hasattr(policy, "bind"):
+            policy.bind(env.unwrapped.robot_info)
         rows = []
         t0 = time.perf_counter()
         steps = 0

@@ -95,6 +95,18 @@ class SB3Policy:
         self.algo = algo
         self.deterministic = deterministic
         self.obs_rms = None
+        # a policy trained inside an env wrapper acts through the same composition here
+        self._adapter_specs = []
+        for item in self.config.get("env_wrapper") or []:
+            name, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, {})
+            from touchloc.training.residual import ADAPTERS
+
+            if name not in ADAPTERS:
+                raise ValueError(f"{self.path}: trained inside env wrapper {name!r}, which "
+                                 f"cannot be re-created around raw observations; known: "
+                                 f"{sorted(ADAPTERS)}")
+            self._adapter_specs.append((ADAPTERS[name], dict(kwargs or {})))
+        self.adapters: list[Any] | None = None if self._adapter_specs else []
         stats = self.path.parent / STATS_NAMES.get(self.path.name, "vecnormalize.pkl")
         if stats.is_file():
             with open(stats, "rb") as fh:
@@ -125,12 +137,40 @@ class SB3Policy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    def bind(self, robot: Any) -> SB3Policy:
+        """Attach the robot (``env.unwrapped.robot_info``) a wrapped policy's adapters need
+        (e.g. the residual's base planner); a no-op for plain policies."""
+        self.adapters = [cls(robot, **kw) for cls, kw in self._adapter_specs]
+        return self
+
+    def _ensure_adapters(self) -> list[Any]:
+        if self.adapters is None:
+            if not self.env_id:
+                raise RuntimeError(f"{self.name}: call bind(env.unwrapped.robot_info) first")
+            import gymnasium as gym
+
+            import touchloc.envs  # noqa: F401
+
+            env = gym.make(self.env_id, **self.env_kwargs)
+            try:
+                self.bind(env.unwrapped.robot_info)
+            finally:
+                env.close()
+        return self.adapters
+
     def reset(self, info: dict[str, Any] | None = None) -> None:
-        """Start of an episode (the MLP policies are stateless)."""
+        """Start of an episode (the MLP is stateless; a residual's base planner is not)."""
+        for a in self._ensure_adapters():
+            a.reset(info)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action for one raw observation."""
+        adapters = self._ensure_adapters()
+        for a in adapters:
+            obs = a.observe(obs)
         action, _ = self.model.predict(self.normalize(obs), deterministic=self.deterministic)
+        for a in reversed(adapters):
+            action = a.action(action)
         return action
 
 

@@ -27,20 +27,23 @@ from touchloc.training import config as cfgmod
 LOCALIZATIONS = ("estimate", "oracle", "none")
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, **_: Any):
-    """Create one env; module-level so ``SubprocVecEnv`` workers can unpickle it by reference."""
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None,
+             wrappers: list | None = None, **_: Any):
+    """Create one env (with the config's ``env_wrapper`` s); module-level so ``SubprocVecEnv``
+    workers can unpickle it by reference."""
     import gymnasium as gym
 
     if env_id.startswith("touchloc/"):
         import touchloc.envs  # noqa: F401 - registers the ids (also inside worker processes)
-    return gym.make(env_id, **(env_kwargs or {}))
+    return cfgmod.wrap(gym.make(env_id, **(env_kwargs or {})), wrappers or [])
 
 
-def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: str | None):
+def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: str | None,
+             wrappers: list | None = None):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    factory = functools.partial(make_env, env_id, env_kwargs)
+    factory = functools.partial(make_env, env_id, env_kwargs, wrappers)
     cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     # the recovery envs report success in info: record it per training episode as well
     monitor = {"info_keywords": ("is_success",)} if env_id.startswith("touchloc/") else None
@@ -173,6 +176,9 @@ def train(
         cfg = cfgmod.resolve(merged, algo, env_id, f"{cfg.source} + overrides")
     if imitation is not None:
         cfg.imitation = _imitation_override(cfg, imitation, algo)
+    if cfg.imitation is not None and cfg.env_wrapper:
+        raise cfgmod.ConfigError("imitation and env_wrapper together are not supported (the "
+                                 "teacher would act on the unwrapped env)")
     if localization is not None and localization not in LOCALIZATIONS:
         raise cfgmod.ConfigError(
             f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
@@ -203,8 +209,8 @@ def train(
     }
     (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
 
-    venv = _vec_env(env_id, n_envs, seed, env_kwargs, str(run_dir / "monitor"))
-    eval_env = _vec_env(env_id, 1, seed + 10_000, env_kwargs, None)
+    venv = _vec_env(env_id, n_envs, seed, env_kwargs, str(run_dir / "monitor"), cfg.env_wrapper)
+    eval_env = _vec_env(env_id, 1, seed + 10_000, env_kwargs, None, cfg.env_wrapper)
     if cfg.normalize is not None:
         venv = VecNormalize(venv, **cfg.normalize)
         eval_norm = {k: v for k, v in cfg.normalize.items() if k != "norm_reward"}
