@@ -201,9 +201,13 @@ class Region:
 class Estimate:
     """What the localizer concluded from one (q, τ).
 
-    best: the answer (per the localizer's ``select``); optimum: the minimum-residual
-    hypothesis (the same as best with ``select="residual"``); hypotheses: best first, then
-    the rest in residual order; evidence: per link, bounds (lo, hi) of its share of the
+    best: the answer (per the localizer's ``select``); optimum: the minimum of the relaxed
+    face fit (each face's cone over its three corners, what both searches certify; the same
+    as best with ``select="residual"`` and ``refine=False``); hypotheses: best first, then
+    the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
+    single-point fits, residuals, points and forces those of the single-point fits; the
+    face's relaxation also fits wrenches no single contact makes, see
+    :func:`search.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
     posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
     threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
     """
@@ -353,7 +357,11 @@ class Localizer:
     link, thousands of faces: reported as clusters, ``region.possible``, not refined);
     hygiene: drop buried faces; leaf_size: faces
     per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
-    options of :class:`particle.ParticleFilter`.
+    options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
+    faces (and their exact ties) of the relaxed fit by their single-point fits
+    (:func:`search.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
+    gains less than ``refine_tol``), the same in both searches; ``est.stats
+    ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
     """
 
     def __init__(
@@ -378,6 +386,9 @@ class Localizer:
         use_cache: bool = True,
         heap_budget: int = 400_000,
         particle: dict | None = None,
+        refine: bool = True,
+        refine_iters: int = 10,
+        refine_tol: float = 1e-3,
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
@@ -401,6 +412,11 @@ class Localizer:
         self.region_resolution = float(region_resolution)
         self.region_budget = int(region_budget)
         self.family_budget = int(family_budget)
+        self.refine = bool(refine)
+        self.refine_iters = int(refine_iters)
+        self.refine_tol = float(refine_tol)
+        if self.refine_iters < 1 or not self.refine_tol > 0:
+            raise ValueError("refine_iters must be >= 1 and refine_tol > 0")
         n = model.n_joints
         self.L = noise_cholesky(noise_std, n)
         self.Linv = np.ascontiguousarray(np.linalg.inv(self.L))
@@ -582,7 +598,9 @@ class Localizer:
         if sel is not None:
             sp = np.searchsorted(need, sel)
             sel_args = (sel, r2[sel], beta[sp])
-        return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats)
+        nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
+        return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
+                            next_bound=nb)
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
@@ -590,7 +608,7 @@ class Localizer:
         want = region or self.select == "evidence"
         band = self._band(stat)
         thr = self.region_threshold
-        self._search(ix.roots, self.n_hypotheses, want, band)
+        self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
         if status == search.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
@@ -608,6 +626,10 @@ class Localizer:
         cells = self._cells[:n_cells].copy()
         ckey = self._cell_key[:n_cells].copy()
         truncated = status == search.TRUNCATED
+        # the best face not in the top (the search emits one more than the top for it); else
+        # the heap's least key, a lower bound
+        nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._hk[0]) if size
+                                                                else np.inf)
         # the frontier left in the heap (pending faces: exact keys, nodes: bounds) under thr,
         # the per-link mass bounds and the cells' points, in one compiled pass
         lo, hi, pend_faces, nodes, possible, cpts = search.assemble(
@@ -637,7 +659,7 @@ class Localizer:
         else:
             reg = self._empty_region()
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats, points=tuple(p[:n_top] for p in pts))
+                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
 
     def _search(self, roots, k_min, want_region, band):
         ix = self.index
@@ -791,11 +813,65 @@ class Localizer:
             hyps.insert(0, hyps.pop(int(first)))
         return hyps
 
+    def refine_faces(self, g: np.ndarray, r2: np.ndarray, beta: np.ndarray):
+        """Single-point fits of global faces ``g`` (K,) at the prepared q, from their relaxed
+        residuals r2 (K,, non-decreasing) and coefficients beta (K, ncol)
+        (:func:`search.refine_faces`): residuals (K,) (never below the relaxed ones), world
+        points and forces (K, 3), and done (K,) bool: False for faces skipped because their
+        relaxed residual is not below the best fit before them (residual: the relaxed one)."""
+        ix = self.index
+        g = np.ascontiguousarray(g, dtype=np.int64)
+        K = len(g)
+        out = np.zeros(K)
+        p_B = np.zeros((K, 3))
+        f_B = np.zeros((K, 3))
+        done = np.zeros(K, dtype=np.bool_)
+        if K:
+            search.refine_faces(*self._kernel_args(), g, np.ascontiguousarray(beta, dtype=float),
+                                self.refine_iters, self.refine_tol, out, p_B, f_B,
+                                np.ascontiguousarray(r2, dtype=float), done)
+        X = self._X[ix.face_body[g]]
+        R = X[:, :3, :3]
+        p_W = np.einsum("kij,kj->ki", R, p_B) + X[:, :3, 3]
+        f_W = np.einsum("kij,kj->ki", R, f_B)
+        return out, p_W, f_W, done
+
+    def _refined(self, g, r2, beta) -> list[Hypothesis]:
+        """Hypotheses of the faces ``g`` that the refinement fitted (see :meth:`refine_faces`),
+        ranked by their single-point fits (best first), the first-entry rule applied to fits
+        within the refinement's tolerance of the best."""
+        ix = self.index
+        g = np.asarray(g, dtype=np.int64)
+        rr, p_W, f_W, done = self.refine_faces(g, r2, beta)
+        sel = np.flatnonzero(done)
+        order = sel[np.argsort(rr[sel], kind="stable")]
+        g, rr, p_W, f_W = g[order], rr[order], p_W[order], f_W[order]
+        nrm = np.einsum("kij,kj->ki", self._X[ix.face_body[g], :3, :3], ix.nrm[g])
+        hyps = self._hyps(g, rr, None, points=(p_W, f_W, nrm))
+        band = max(self._band(float(rr[0])), 2.0 * self.refine_tol)
+        n_tie = self._weighed(int(np.searchsorted(rr, rr[0] + band, side="right")), g[0])
+        return self._first_entry(hyps, n_tie)
+
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats, points=None) -> Estimate:
+                stats, points=None, next_bound=np.inf) -> Estimate:
         hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
                                  min(n_tie, len(top)))
         optimum = hyps[0]
+        if self.refine:
+            # the faces of the top whose relaxed fit is below the best face outside it
+            # (next_bound, exact in both searches), so that exact ties across the cut (a
+            # family of exact fits) leave none of them to chance: the same faces refined by
+            # both searches
+            n_ref = int(np.searchsorted(top_r2, next_bound - self._band(stat), side="left"))
+            if n_ref:
+                ref = self._refined(top[:n_ref], top_r2[:n_ref], top_beta[:n_ref])
+                # then the faces not refined (their relaxed fits bound them from below)
+                done = {(h.body, h.face) for h in ref}
+                hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
+                # certified best single-point fit: no face left unrefined (relaxed residuals
+                # bound theirs from below) can beat it
+                stats["refine_certified"] = float(ref[0].residual <= next_bound)
+            stats["refined"] = float(len(ref)) if n_ref else 0.0
         if sel is not None and sel[0] is not None:
             cand = self._first_entry(self._hyps(*sel), len(sel[0]))
             chosen = cand[0]
@@ -811,6 +887,7 @@ class Localizer:
         stats["evidence_scale"] = total
         for h in hyps:
             h.confidence = evidence.get(h.link, (0.0, 0.0))[1]
+        optimum.confidence = evidence.get(optimum.link, (0.0, 0.0))[1]
         obs = self._observability()
         return Estimate(True, stat, self.detect_threshold, hyps[0], hyps, region, obs, stats,
                         optimum=optimum, evidence=evidence)

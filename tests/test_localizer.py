@@ -84,9 +84,10 @@ def test_evidence_bounds_and_selection(model, evidence_locs):
             hlo, hhi = eh.evidence.get(lk, (0.0, 0.0))
             assert hlo * sh <= lo * sb * (1 + 1e-6) + 1e-300
             assert lo * sb <= hhi * sh * (1 + 1e-6) + 1e-300
-        # the chosen face is the best on its body
+        # the chosen face is the best on its body (up to the refinement's tie band, inside
+        # which the face first along the force wins)
         on = [h.residual for h in eb.hypotheses if h.body == eb.best.body]
-        assert eb.best.residual <= min(on) + 1e-9
+        assert eb.best.residual <= min(on) + 2 * B.refine_tol + 1e-9
         same += eh.best.body == eb.best.body
     assert same >= 15
 
