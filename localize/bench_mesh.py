@@ -7,7 +7,8 @@ correct-link % of the answer (``est.best``, per the localizer's ``select``) and 
 minimum-residual face (``est.optimum``), position error median/p90 (mm), region coverage
 (true face inside ``est.region``, cells and unresolved clusters included) and size (faces
 certified under the threshold, faces possibly under); per strategy latency median/p99, NNLS
-solves and the agreement of hierarchical with brute force (optimum residuals); and a scaling
+solves and the agreement of hierarchical with brute force (optimum residuals of the relaxed
+fit, and the answers after the single-point refinement); and a scaling
 table over the same links remeshed (midpoint subdivision of the collision meshes) to
 ~1k/10k/100k faces. The particle filter is reported single-shot (``particle``) and after
 ``--stream`` samples of the same contact fed through ``loc.update`` (``particle-stream10``:
@@ -185,7 +186,8 @@ def run(args: argparse.Namespace) -> int:
                     err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                     cov=est.region.contains_face(body, face), size=est.region.count,
                     poss=est.region.possible, ms=dt, cpu=dc, solves=est.stats["nnls_solves"],
-                    r2=opt.residual))
+                    r2=opt.residual, r2_best=est.best.residual,
+                    certified=est.stats.get("refine_certified", float("nan"))))
                 if s == "particle" and args.stream > 0:
                     rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
                                            args))
@@ -296,6 +298,10 @@ def report(args, rows, model, ref) -> dict:
         agree = [abs(H[(b["sigma"], b["trial"])]["r2"] - b["r2"]) <= 1e-9 * max(1.0, b["r2"])
                  for b in B]
         res["agreement_pct"] = _pct(agree)
+        # the answer (best, after the single-point refinement): the same in both searches
+        same = [abs(H[(b["sigma"], b["trial"])]["r2_best"] - b["r2_best"])
+                <= 1e-9 * max(1.0, b["r2_best"]) for b in B]
+        res["answer_agreement_pct"] = _pct(same)
         ratio = res["strategies"]["brute-force"]["latency_ms_median"] / \
             res["strategies"]["hierarchical"]["latency_ms_median"]
         sratio = res["strategies"]["brute-force"]["solves_median"] / \
@@ -307,7 +313,14 @@ def report(args, rows, model, ref) -> dict:
         res["solve_ratio_median"] = sratio
         print(f"hierarchical = brute-force optimum (1e-9 rel) in {res['agreement_pct']:.2f} % of "
               f"{len(B)} trials; median time ratio brute/hier {ratio:.1f}x (CPU {cratio:.1f}x), "
-              f"NNLS-solve ratio {sratio:.0f}x (same run)")
+              f"NNLS-solve ratio {sratio:.0f}x (same run); answers (est.best residual) "
+              f"equal in {res['answer_agreement_pct']:.2f} %")
+        cert = [r["certified"] for r in rows if r["strategy"] == "hierarchical"
+                and r["certified"] == r["certified"]]
+        if cert:
+            res["refine_certified_pct"] = _pct(cert)
+            print(f"hierarchical: best single-point fit certified over every face in "
+                  f"{res['refine_certified_pct']:.1f} % of {len(cert)} trials")
     plot(args, rows, links, main_sigma)
     return res
 
