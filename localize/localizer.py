@@ -415,6 +415,8 @@ class Localizer:
         self.refine = bool(refine)
         self.refine_iters = int(refine_iters)
         self.refine_tol = float(refine_tol)
+        # single-point fits this close to the best are ties (the refinement stops within tol)
+        self._refine_band = 2.0 * self.refine_tol
         if self.refine_iters < 1 or not self.refine_tol > 0:
             raise ValueError("refine_iters must be >= 1 and refine_tol > 0")
         n = model.n_joints
@@ -818,7 +820,8 @@ class Localizer:
         residuals r2 (K,, non-decreasing) and coefficients beta (K, ncol)
         (:func:`search.refine_faces`): residuals (K,) (never below the relaxed ones), world
         points and forces (K, 3), and done (K,) bool: False for faces skipped because their
-        relaxed residual is not below the best fit before them (residual: the relaxed one)."""
+        relaxed residual exceeds the best fit before them by more than the tie band
+        (residual: the relaxed one)."""
         ix = self.index
         g = np.ascontiguousarray(g, dtype=np.int64)
         K = len(g)
@@ -829,7 +832,8 @@ class Localizer:
         if K:
             search.refine_faces(*self._kernel_args(), g, np.ascontiguousarray(beta, dtype=float),
                                 self.refine_iters, self.refine_tol, out, p_B, f_B,
-                                np.ascontiguousarray(r2, dtype=float), done)
+                                np.ascontiguousarray(r2, dtype=float), self._refine_band,
+                                done)
         X = self._X[ix.face_body[g]]
         R = X[:, :3, :3]
         p_W = np.einsum("kij,kj->ki", R, p_B) + X[:, :3, 3]
@@ -839,7 +843,7 @@ class Localizer:
     def _refined(self, g, r2, beta) -> list[Hypothesis]:
         """Hypotheses of the faces ``g`` that the refinement fitted (see :meth:`refine_faces`),
         ranked by their single-point fits (best first), the first-entry rule applied to fits
-        within the refinement's tolerance of the best."""
+        within the tie band (twice the refinement's tolerance) of the best."""
         ix = self.index
         g = np.asarray(g, dtype=np.int64)
         rr, p_W, f_W, done = self.refine_faces(g, r2, beta)
@@ -848,8 +852,8 @@ class Localizer:
         g, rr, p_W, f_W = g[order], rr[order], p_W[order], f_W[order]
         nrm = np.einsum("kij,kj->ki", self._X[ix.face_body[g], :3, :3], ix.nrm[g])
         hyps = self._hyps(g, rr, None, points=(p_W, f_W, nrm))
-        band = max(self._band(float(rr[0])), 2.0 * self.refine_tol)
-        n_tie = self._weighed(int(np.searchsorted(rr, rr[0] + band, side="right")), g[0])
+        n_tie = self._weighed(int(np.searchsorted(rr, rr[0] + self._refine_band,
+                                                  side="right")), g[0])
         return self._first_entry(hyps, n_tie)
 
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,

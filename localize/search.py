@@ -839,7 +839,7 @@ def _active_basis(An, x, nc, Q):
 
 @njit(cache=True)
 def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta, iters, tol,
-                 r2, p_B, f_B, lower, done):
+                 r2, p_B, f_B, lower, margin, done):
     """Single point contacts on faces ``gs`` (K,): the best fit of one force f in the face's
     linearized cone (edges ``dirs[g]``) at one point p of the triangle (not the face's
     relaxation, which spreads forces over its three corners and so also fits wrenches no
@@ -858,9 +858,11 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     rounding), p_B (K, 3) and f_B (K, 3) in the body frame.
 
     ``lower`` (K,): the faces' relaxed residuals, non-decreasing, lower bounds of their
-    single-point fits. A face whose bound is not below the best fit found so far cannot beat
-    it and is skipped (done[k] False, r2[k] its bound, p_B/f_B zero): all faces are refined
-    up to the best, whatever the order among equal bounds."""
+    single-point fits. A face whose bound exceeds the best fit among the faces of smaller
+    bounds by more than ``margin`` cannot come within ``margin`` of the best and is skipped
+    (done[k] False, r2[k] its bound, p_B/f_B zero). Faces of equal bounds are decided
+    together, so the faces refined do not depend on their order (the two searches order
+    exact ties differently)."""
     m = dirs.shape[1]
     soft = kappa > 0.0
     S = 2 if soft else 1
@@ -875,6 +877,7 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     Q = np.zeros((6, 6))
     tn = np.zeros(6)
     best_fit = np.inf
+    group_best = np.inf  # best fit before the current group of equal bounds
     for k in range(gs.shape[0]):
         g = gs[k]
         b = face_body[g]
@@ -882,7 +885,9 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
         D = dirs[g]
         Mb = Mr[b]
         tb = t[b]
-        if lower[k] >= best_fit:
+        if k == 0 or lower[k] != lower[k - 1]:
+            group_best = best_fit
+        if lower[k] > group_best + margin:
             done[k] = False
             r2[k] = lower[k]
             for i in range(3):
