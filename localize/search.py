@@ -846,9 +846,10 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     single contact makes: torsion about the normal up to ~ μ·|f|·size; 0.1–1 N·m on Panda's
     5–10 cm visual faces), ``min ||M (f, p × f) − t||²``.
 
-    From the relaxed fit's centre of pressure (``beta`` (K, ncol): the face's relaxed
-    coefficients), Gauss–Newton on the point's barycentric coordinates with the force
-    eliminated (variable projection: NNLS over the cone edges at each trial point, the step
+    From the best of the relaxed fit's centre of pressure (``beta`` (K, ncol): the face's
+    relaxed coefficients), the centroid and the vertices, Gauss–Newton on the point's
+    barycentric coordinates with the force eliminated (variable projection: NNLS over the
+    cone edges at each trial point, the step
     from the residual's derivative along the face projected off the active edges' span),
     halved once if it does not improve, else an exact least-squares step of the point at
     fixed force; at most ``iters`` rounds, stopping when a round gains less than ``tol``
@@ -914,11 +915,21 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
             if soft:
                 tn[i] = kappa * (Mb[i, 3] * nrm[g, 0] + Mb[i, 4] * nrm[g, 1]
                                  + Mb[i, 5] * nrm[g, 2])
-        cur = _point_fit(Mb, tb, T, l1, l2, D, tn, soft, m, An, x, norms, res, w, pas, blk,
-                         idx, Lm, y, z)
-        for c in range(nc):
-            xb[c] = x[c]
-        nq = _active_basis(An, x, nc, Q)
+        # start from the best of the centre of pressure, the centroid and the vertices
+        cur = np.inf
+        s1, s2 = l1, l2
+        for si in range(5):
+            if si == 1:
+                s1, s2 = 1.0 / 3.0, 1.0 / 3.0
+            elif si >= 2:
+                s1, s2 = (1.0 if si == 3 else 0.0), (1.0 if si == 4 else 0.0)
+            v = _point_fit(Mb, tb, T, s1, s2, D, tn, soft, m, An, x, norms, res, w, pas, blk,
+                           idx, Lm, y, z)
+            if v < cur:
+                cur, l1, l2 = v, s1, s2
+                for c in range(nc):
+                    xb[c] = x[c]
+                nq = _active_basis(An, x, nc, Q)
         e1x, e1y, e1z = T[1, 0] - T[0, 0], T[1, 1] - T[0, 1], T[1, 2] - T[0, 2]
         e2x, e2y, e2z = T[2, 0] - T[0, 0], T[2, 1] - T[0, 1], T[2, 2] - T[0, 2]
         for _ in range(iters):
