@@ -388,7 +388,7 @@ class Localizer:
         particle: dict | None = None,
         refine: bool = True,
         refine_iters: int = 10,
-        refine_tol: float = 1e-3,
+        refine_tol: float = 1e-6,
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
@@ -610,6 +610,7 @@ class Localizer:
         want = region or self.select == "evidence"
         band = self._band(stat)
         thr = self.region_threshold
+        # one face more than the top when refining: the best face outside it bounds them all
         self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
         if status == search.BUDGET or n_emit == 0:
@@ -628,8 +629,7 @@ class Localizer:
         cells = self._cells[:n_cells].copy()
         ckey = self._cell_key[:n_cells].copy()
         truncated = status == search.TRUNCATED
-        # the best face not in the top (the search emits one more than the top for it); else
-        # the heap's least key, a lower bound
+        # the best face not in the top (exact); else the heap's least key, a lower bound
         nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._hk[0]) if size
                                                                 else np.inf)
         # the frontier left in the heap (pending faces: exact keys, nodes: bounds) under thr,
@@ -872,8 +872,8 @@ class Localizer:
                 # then the faces not refined (their relaxed fits bound them from below)
                 done = {(h.body, h.face) for h in ref}
                 hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
-                # certified best single-point fit: no face left unrefined (relaxed residuals
-                # bound theirs from below) can beat it
+                # certified best single-point fit: no face left unrefined (relaxed residuals,
+                # all >= next_bound, bound theirs from below) can beat it
                 stats["refine_certified"] = float(ref[0].residual <= next_bound)
             stats["refined"] = float(len(ref)) if n_ref else 0.0
         if sel is not None and sel[0] is not None:

@@ -846,8 +846,9 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     single contact makes: torsion about the normal up to ~ μ·|f|·size; 0.1–1 N·m on Panda's
     5–10 cm visual faces), ``min ||M (f, p × f) − t||²``.
 
-    From the best of the relaxed fit's centre of pressure (``beta`` (K, ncol): the face's
-    relaxed coefficients), the centroid and the vertices, Gauss–Newton on the point's
+    From the best of the point where the relaxed fit's line of action meets the face (rank-6
+    bodies; ``beta`` (K, ncol): the face's relaxed coefficients), its centre of pressure,
+    the centroid and the vertices, Gauss–Newton on the point's
     barycentric coordinates with the force eliminated (variable projection: NNLS over the
     cone edges at each trial point, the step
     from the residual's derivative along the face projected off the active edges' span),
@@ -915,14 +916,55 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
             if soft:
                 tn[i] = kappa * (Mb[i, 3] * nrm[g, 0] + Mb[i, 4] * nrm[g, 1]
                                  + Mb[i, 5] * nrm[g, 2])
-        # start from the best of the centre of pressure, the centroid and the vertices
+        # where the relaxed fit's line of action meets the face's plane (bodies of rank 6:
+        # exact for an exact fit), clamped into the triangle
+        a1, a2 = l1, l2
+        if rank[b] >= 6:
+            fx = fy = fz = mx = my = mz = 0.0
+            for j in range(3):
+                vx, vy, vz = T[j, 0], T[j, 1], T[j, 2]
+                for e in range(m):
+                    dx, dy, dz = D[e, 0], D[e, 1], D[e, 2]
+                    for sg in range(S):
+                        bb = beta[k, (j * m + e) * S + sg]
+                        fx += bb * dx
+                        fy += bb * dy
+                        fz += bb * dz
+                        mx += bb * (vy * dz - vz * dy)
+                        my += bb * (vz * dx - vx * dz)
+                        mz += bb * (vx * dy - vy * dx)
+            ff = fx * fx + fy * fy + fz * fz
+            n0, n1, n2 = nrm[g, 0], nrm[g, 1], nrm[g, 2]
+            nf = n0 * fx + n1 * fy + n2 * fz
+            if ff > 0 and abs(nf) > 1e-12 * np.sqrt(ff):
+                p0x = (fy * mz - fz * my) / ff
+                p0y = (fz * mx - fx * mz) / ff
+                p0z = (fx * my - fy * mx) / ff
+                sl = (n0 * (T[0, 0] - p0x) + n1 * (T[0, 1] - p0y) + n2 * (T[0, 2] - p0z)) / nf
+                qx = p0x + sl * fx - T[0, 0]
+                qy = p0y + sl * fy - T[0, 1]
+                qz = p0z + sl * fz - T[0, 2]
+                u1x, u1y, u1z = T[1, 0] - T[0, 0], T[1, 1] - T[0, 1], T[1, 2] - T[0, 2]
+                u2x, u2y, u2z = T[2, 0] - T[0, 0], T[2, 1] - T[0, 1], T[2, 2] - T[0, 2]
+                G11 = u1x * u1x + u1y * u1y + u1z * u1z
+                G12 = u1x * u2x + u1y * u2y + u1z * u2z
+                G22 = u2x * u2x + u2y * u2y + u2z * u2z
+                h1 = u1x * qx + u1y * qy + u1z * qz
+                h2 = u2x * qx + u2y * qy + u2z * qz
+                dg = G11 * G22 - G12 * G12
+                if dg > 0:
+                    a1, a2 = _clamp_tri((h1 * G22 - h2 * G12) / dg, (h2 * G11 - h1 * G12) / dg)
+        # start from the best of that point, the centre of pressure, the centroid and the
+        # vertices
         cur = np.inf
-        s1, s2 = l1, l2
-        for si in range(5):
+        s1, s2 = a1, a2
+        for si in range(6):
             if si == 1:
+                s1, s2 = l1, l2
+            elif si == 2:
                 s1, s2 = 1.0 / 3.0, 1.0 / 3.0
-            elif si >= 2:
-                s1, s2 = (1.0 if si == 3 else 0.0), (1.0 if si == 4 else 0.0)
+            elif si >= 3:
+                s1, s2 = (1.0 if si == 4 else 0.0), (1.0 if si == 5 else 0.0)
             v = _point_fit(Mb, tb, T, s1, s2, D, tn, soft, m, An, x, norms, res, w, pas, blk,
                            idx, Lm, y, z)
             if v < cur:
