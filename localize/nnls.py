@@ -130,7 +130,7 @@ def _kernels(R: int):
         tol = 1e-13 * max(bnorm, 1e-300)
         zero_tol = 1e-15 * max(bnorm, 1.0)
         res2 = _lawson_hanson(At, m, b, x, norms, lim, tol, zero_tol, res, passive, blocked, idx,
-                              Lm, y, z, init, n_init)
+                              Lm, y, z, init, n_init, w)
         if n_init > 0:
             # optimality: no usable column may improve the fit (the run stopped because no
             # unblocked one can, so only the blocked ones need checking)
@@ -142,7 +142,7 @@ def _kernels(R: int):
                     s += At[j, i] * res[i]
                 if s > tol:
                     res2 = _lawson_hanson(At, m, b, x, norms, lim, tol, zero_tol, res, passive,
-                                          blocked, idx, Lm, y, z, init, 0)
+                                          blocked, idx, Lm, y, z, init, 0, w)
                     break
         kout = 0
         for j in range(m):
@@ -223,7 +223,7 @@ def _kernels(R: int):
 
     @njit(cache=True)
     def _lawson_hanson(At, m, b, x, norms, lim, tol, zero_tol, res, passive, blocked, idx, Lm, y,
-                       z, init, n_init):
+                       z, init, n_init, w):
         """Lawson–Hanson on unit columns At[:m] (zero ones, ``norms`` ≤ lim, never used) from
         the passive guess ``init[:n_init]``; fills x, res = b − Ax, passive; returns ||res||².
 
@@ -231,7 +231,8 @@ def _kernels(R: int):
         Gram–Schmidt factorization updated as columns enter (:func:`_mgs_add`) and
         recomputed only when some leave."""
         r = At.shape[1] if R == 0 else R
-        rb = np.empty(r)
+        # b minus its projection on the passive columns: in the (otherwise unused) scratch w
+        rb = w if w.shape[0] >= r else np.empty(r)
         for j in range(m):
             x[j] = 0.0
             passive[j] = False

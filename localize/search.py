@@ -777,10 +777,12 @@ def _tri_ls(a, g1, g2, l1, l2):
 
 @njit(cache=True)
 def _point_fit(Mb, tb, T, l1, l2, D, tn, soft, m, An, x, norms, res, w, pas, blk, idx, Lm,
-               y, z):
+               y, z, act, nact):
     """NNLS of one point contact at p = T0 + l1 (T1 − T0) + l2 (T2 − T0) with cone edges D
-    (m, 3) (± torsion ``tn`` = κ·Mm n when soft); returns the squared residual (res holds
-    tb − A x, An the unit columns, x the coefficients)."""
+    (m, 3) (± torsion ``tn`` = κ·Mm n when soft), warm-started from the passive columns
+    ``act[:nact]`` (a nearby point's; overwritten by the final ones); returns the squared
+    residual (res holds tb − A x, An the unit columns, x the coefficients) and the count of
+    final passive columns."""
     S = 2 if soft else 1
     px = T[0, 0] + l1 * (T[1, 0] - T[0, 0]) + l2 * (T[2, 0] - T[0, 0])
     py = T[0, 1] + l1 * (T[1, 1] - T[0, 1]) + l2 * (T[2, 1] - T[0, 1])
@@ -796,7 +798,7 @@ def _point_fit(Mb, tb, T, l1, l2, D, tn, soft, m, An, x, norms, res, w, pas, blk
             An[e * S, i] = v + tn[i]
             if soft:
                 An[e * S + 1, i] = v - tn[i]
-    return nnls_inplace6(An, m * S, tb, x, norms, res, w, pas, blk, idx, Lm, y, z)
+    return nnls_warm6(An, m * S, tb, x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
 
 
 @njit(cache=True)
@@ -854,7 +856,8 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     from the residual's derivative along the face projected off the active edges' span),
     halved once if it does not improve, else an exact least-squares step of the point at
     fixed force; at most ``iters`` rounds, stopping when a round gains less than ``tol``
-    (whitened, squared) or nothing improves. A local method (the fit is bilinear in p and f):
+    (whitened, squared), nothing improves, or the fit is within ``tol`` of the face's relaxed
+    residual (``lower``, below which it cannot go). A local method (the fit is bilinear in p and f):
     it may stop above the face's best point, by more where the fit is poor anyway. Fills
     r2 (K,) (whitened, ||τ⊥||² included; the relaxed residual bounds it from below, up to
     rounding), p_B (K, 3) and f_B (K, 3) in the body frame.
@@ -878,6 +881,9 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
     rv = np.zeros(6)
     Q = np.zeros((6, 6))
     tn = np.zeros(6)
+    act = np.zeros(max(nc, 6), dtype=np.int64)
+    tact = np.zeros(max(nc, 6), dtype=np.int64)
+    nact = 0
     best_fit = np.inf
     group_best = np.inf  # best fit before the current group of equal bounds
     for k in range(gs.shape[0]):
@@ -956,25 +962,34 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
                     a1, a2 = _clamp_tri((h1 * G22 - h2 * G12) / dg, (h2 * G11 - h1 * G12) / dg)
         # start from the best of that point, the centre of pressure, the centroid and the
         # vertices
+        # (a fit reaching the relaxed bound is the face's best: stop there)
+        floor = lower[k] - perp2[b] + tol
         cur = np.inf
         s1, s2 = a1, a2
         for si in range(6):
+            if cur <= floor:
+                break
             if si == 1:
                 s1, s2 = l1, l2
             elif si == 2:
                 s1, s2 = 1.0 / 3.0, 1.0 / 3.0
             elif si >= 3:
                 s1, s2 = (1.0 if si == 4 else 0.0), (1.0 if si == 5 else 0.0)
-            v = _point_fit(Mb, tb, T, s1, s2, D, tn, soft, m, An, x, norms, res, w, pas, blk,
-                           idx, Lm, y, z)
+            v, nt = _point_fit(Mb, tb, T, s1, s2, D, tn, soft, m, An, x, norms, res, w, pas,
+                               blk, idx, Lm, y, z, tact, 0)
             if v < cur:
                 cur, l1, l2 = v, s1, s2
                 for c in range(nc):
                     xb[c] = x[c]
                 nq = _active_basis(An, x, nc, Q)
+                nact = nt
+                for c in range(nt):
+                    act[c] = tact[c]
         e1x, e1y, e1z = T[1, 0] - T[0, 0], T[1, 1] - T[0, 1], T[1, 2] - T[0, 2]
         e2x, e2y, e2z = T[2, 0] - T[0, 0], T[2, 1] - T[0, 1], T[2, 2] - T[0, 2]
         for _ in range(iters):
+            if cur <= floor:
+                break
             # at the current point: fitted force, residual r = A x − t, and the residual's
             # derivatives along the face at that force (g1, g2); a: r at λ = 0, same force
             fx = fy = fz = tw = 0.0
@@ -1026,25 +1041,35 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
                 step = 1.0
                 for _h in range(2):
                     n1, n2 = _clamp_tri(l1 + step * d1, l2 + step * d2)
-                    v = _point_fit(Mb, tb, T, n1, n2, D, tn, soft, m, An, x, norms, res, w,
-                                   pas, blk, idx, Lm, y, z)
+                    for c in range(nact):
+                        tact[c] = act[c]
+                    v, nt = _point_fit(Mb, tb, T, n1, n2, D, tn, soft, m, An, x, norms, res,
+                                       w, pas, blk, idx, Lm, y, z, tact, nact)
                     if v < cur:
                         cur, l1, l2, moved = v, n1, n2, True
                         for c in range(nc):
                             xb[c] = x[c]
                         nq = _active_basis(An, x, nc, Q)
+                        nact = nt
+                        for c in range(nt):
+                            act[c] = tact[c]
                         break
                     step *= 0.5
             if not moved:
                 # the point's exact least squares over the triangle at the fitted force
                 n1, n2 = _tri_ls(a, g1, g2, l1, l2)
-                v = _point_fit(Mb, tb, T, n1, n2, D, tn, soft, m, An, x, norms, res, w, pas,
-                               blk, idx, Lm, y, z)
+                for c in range(nact):
+                    tact[c] = act[c]
+                v, nt = _point_fit(Mb, tb, T, n1, n2, D, tn, soft, m, An, x, norms, res, w,
+                                   pas, blk, idx, Lm, y, z, tact, nact)
                 if v < cur:
                     cur, l1, l2, moved = v, n1, n2, True
                     for c in range(nc):
                         xb[c] = x[c]
                     nq = _active_basis(An, x, nc, Q)
+                    nact = nt
+                    for c in range(nt):
+                        act[c] = tact[c]
             if not moved or prev - cur <= tol:
                 break
         r2[k] = max(cur + perp2[b], lower[k])
