@@ -352,7 +352,8 @@ class Localizer:
     select: 'evidence' (the body with the largest posterior mass, then its best face) or
     'residual' (the minimum-residual face); region_resolution (m): region cells this small
     are not refined to faces; region_budget: NNLS solves the hierarchical search may spend
-    describing the region after the exact phase, family_budget: the same when the best face
+    after its first face (the rest of the ranked hypotheses, then describing the region with
+    what is left), family_budget: the same when the best face
     lies on a body moved by fewer than 5 joints (its region is a family spread over the
     link, thousands of faces: reported as clusters, ``region.possible``, not refined);
     hygiene: drop buried faces; leaf_size: faces

@@ -384,10 +384,12 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     ≤ ``region_res`` is not refined but recorded as one region cell (cells (C,) node ids,
     cell_key (C,) their bounds: every face in it *may* fit); faces popped are certified
     region members. COMPLETE once the next key exceeds the threshold; TRUNCATED when
-    ``max_region`` entries (faces + cells) are out or ``region_solves`` more NNLS solves have
-    been spent (``family_solves`` when the best face's body has rank below ``tie_rank``:
-    its region is a family spread over the link); the heap then holds the rest,
-    unresolved. BUDGET when a buffer fills.
+    ``max_region`` entries (faces + cells) are out or ``region_solves`` NNLS solves have
+    been spent since the first face came out (``family_solves`` when the best face's body
+    has rank below ``tie_rank``: its region is a family spread over the link): one budget
+    for the rest of the exact phase and the region, which gets what the exact phase left
+    (the heap holds the rest, unresolved: still in the region as possible faces). BUDGET
+    when a buffer fills.
     counters[0..7] ← emitted, heap size left, nodes expanded, NNLS solves, status, cells,
     certified region faces emitted, solves of the exact phase.
 
@@ -415,6 +417,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
     solves = 0
     solves_exact = -1
     solve_cap = 1 << 62
+    solves_first = 0
     exact_done = False
     status = COMPLETE
     best = np.inf
@@ -434,7 +437,8 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
             if not exact_done:
                 exact_done = True
                 solves_exact = solves
-                solve_cap = solves + (region_solves if family_best == 0 else family_solves)
+                solve_cap = solves_first + (region_solves if family_best == 0 else
+                                            family_solves)
             if not want_region or key > region_thr:
                 break
             if n_region + n_cells >= max_region or solves >= solve_cap:
@@ -452,6 +456,7 @@ def branch_and_bound(Mr, t, perp2, rank, roots, start, end, child, depth, corner
             n_emit += 1
             if n_emit == 1:
                 best = key
+                solves_first = solves
                 if rank[face_body[pool_face[slot]]] < tie_rank:
                     tie_cap = k_min
                     family_best = 1
