@@ -388,7 +388,7 @@ class Localizer:
         heap_budget: int = 400_000,
         particle: dict | None = None,
         refine: bool = True,
-        refine_iters: int = 10,
+        refine_iters: int = 6,
         refine_tol: float = 1e-6,
     ) -> None:
         if strategy not in STRATEGIES:
