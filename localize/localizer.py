@@ -12,6 +12,13 @@ Strategies (DESIGN §3, §5):
 
 Faces buried inside another part of their body are dropped first (``hygiene=True``,
 :mod:`hygiene`): they can never be touched and fit force lines through the body exactly.
+
+Both searches rank faces by their *relaxed* fit (forces at the three corners: the convex
+hull of the face's point contacts, which also holds wrenches no single contact makes, a
+torsion about the normal up to ~μ·|f|·size). With ``refine=True`` (default) the best of them
+are re-ranked by their single-point fits (:func:`search.refine_faces`), the same faces by the
+same rule in both searches: on Panda's visual meshes (40 % of link 5's area in faces over
+2 cm) this picks the right link more often and reports the point on the face.
 """
 
 from __future__ import annotations

@@ -15,6 +15,10 @@ searches over the faces of all bodies at once:
   described afterwards at a spatial resolution: nodes under the threshold that are small
   enough become one region cell each instead of being refined to their faces.
 
+After a search, :func:`assemble` gathers what the localizer reports (frontier, per-link mass
+bounds, cell points) in one pass, and :func:`refine_faces` fits single point contacts on the
+best faces (the relaxed face fit, forces at its three corners, is a lower bound of them).
+
 Faces are addressed globally: all bodies' faces concatenated, each body's in its tree order.
 """
 
