@@ -1,34 +1,24 @@
-# PPO for touchloc/CurvedArmRecovery-v0, rl-baselines3-zoo layout: usable as
+# Residual PPO for touchloc/CurvedArmRecovery-v0: the policy adds a learned correction to the
+# retreat_localized planner's action (touchloc.training.residual). rl-baselines3-zoo layout:
 #   touchloc train --env touchloc/CurvedArmRecovery-v0 --algo ppo
 #   python -m rl_zoo3.train --algo ppo --env touchloc/CurvedArmRecovery-v0 --gym-packages touchloc.envs -conf training/configs/CurvedArmRecovery-v0-ppo.yaml
 touchloc/CurvedArmRecovery-v0:
+  env_wrapper:
+    - touchloc.training.residual.ResidualWrapper:
+        base: retreat_localized
+        scale: 0.5
   n_envs: 2
-  n_timesteps: 150000
+  n_timesteps: 200000
   policy: MlpPolicy
   normalize: "dict(norm_obs=True, norm_reward=True)"
-  n_steps: 512
-  batch_size: 128
+  n_steps: 1024
+  batch_size: 256
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: 3.0e-4
-  clip_range: 0.2
+  learning_rate: 1.0e-4
+  clip_range: 0.1
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=nn.Tanh, log_std_init=0.0)"
-# Behaviour cloning before PPO (touchloc only; rl_zoo3 reads just the section above and ignores
-# this one). --no-imitation trains from scratch, --imitation-teacher NAME swaps the teacher.
-imitation:
-  teacher: retreat_localized
-  episodes: 200
-  epochs: 30
-  dagger_rounds: 3
-  dagger_episodes: 40
-  dagger_beta: 0.5
-  value_epochs: 10
-  log_std_init_after: -1.5
-  eval_episodes: 20
-  finetune:
-    learning_rate: 1.0e-4
-    clip_range: 0.1
+  policy_kwargs: "dict(net_arch=dict(pi=[128, 128], vf=[128, 128]), activation_fn=nn.Tanh, log_std_init=-1.5)"
