@@ -10,7 +10,10 @@ certified under the threshold, faces possibly under); per strategy latency media
 solves and the agreement of hierarchical with brute force (optimum residuals of the relaxed
 fit, and the answers after the single-point refinement); and a scaling
 table over the same links remeshed (midpoint subdivision of the collision meshes) to
-~1k/10k/100k faces. The particle filter is reported single-shot (``particle``) and after
+~1k/10k/100k faces. Each strategy is timed in a pass of its own over the same trials
+(``--interleave``: all strategies per trial, so that each query runs after the others' cache
+traffic; the answers are the same either way). The particle filter is reported single-shot
+(``particle``) and after
 ``--stream`` samples of the same contact fed through ``loc.update`` (``particle-stream10``:
 accuracy of the last estimate, latency per sample).
 """
@@ -52,6 +55,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "samples of each contact (loc.update; 0: skip)")
     parser.add_argument("--select", default=None, choices=("evidence", "residual"),
                         help="localizer link choice (default: its own)")
+    parser.add_argument("--interleave", action="store_true",
+                        help="time the strategies interleaved per trial (as before: each "
+                             "query then runs after the others' cache traffic) instead of "
+                             "one pass per strategy over the same trials")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
 
@@ -160,37 +167,47 @@ def run(args: argparse.Namespace) -> int:
             if s == "particle":
                 locs[s].particle_filter.rng = np.random.default_rng(args.seed)
         contacts = sample_contacts(ref, args.trials, rng)
-        for loc in locs.values():  # compile and warm up outside the timed loop
-            c = contacts[0]
-            loc.localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
-                         force=True)
-        for i, c in enumerate(tqdm(contacts, desc=f"sigma={sigma}", leave=False, disable=None)):
+        # the trials: truth and noisy τ (the same random stream whatever the order of timing)
+        trials = []
+        for c in contacts:
             k = int(ref.index.bodies[c["bi"]])
             tau0, p_W = truth_tau(model, c, k)
             tau = tau0 + rng.normal(scale=sigma, size=model.n_joints)
-            link = str(ref._link_names[c["g"]])
-            body = model.bodies[k].name
-            face = int(ref.index.face_id[c["g"]])
-            for s, loc in locs.items():
-                if s == "brute-force" and args.brute_trials is not None \
-                        and i >= args.brute_trials:
-                    continue
-                t, tc = time.perf_counter(), time.process_time()
-                est = loc.localize(c["q"], tau, force=True)
-                dt = 1e3 * (time.perf_counter() - t)
-                dc = 1e3 * (time.process_time() - tc)
-                opt = est.optimum or est.best
-                rows.append(dict(
-                    sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
-                    ok_opt=opt.link == link,
-                    err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
-                    cov=est.region.contains_face(body, face), size=est.region.count,
-                    poss=est.region.possible, ms=dt, cpu=dc, solves=est.stats["nnls_solves"],
-                    r2=opt.residual, r2_best=est.best.residual,
-                    certified=est.stats.get("refine_certified", float("nan"))))
-                if s == "particle" and args.stream > 0:
-                    rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
-                                           args))
+            trials.append((c, tau0, tau, p_W, str(ref._link_names[c["g"]]), model.bodies[k].name,
+                           int(ref.index.face_id[c["g"]])))
+        # each strategy in a pass of its own (a robot runs one: brute force's sweeps over
+        # every face would leave the hierarchical search cold caches), unless --interleave
+        passes = [list(locs)] if args.interleave else [[s] for s in locs]
+        for names in passes:
+            for s in names:  # compile and warm up outside the timed loop
+                c = contacts[0]
+                locs[s].localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
+                                 force=True)
+            for i, (c, tau0, tau, p_W, link, body, face) in enumerate(
+                    tqdm(trials, desc=f"sigma={sigma} {'/'.join(names)}", leave=False,
+                         disable=None)):
+                for s in names:
+                    loc = locs[s]
+                    if s == "brute-force" and args.brute_trials is not None \
+                            and i >= args.brute_trials:
+                        continue
+                    t, tc = time.perf_counter(), time.process_time()
+                    est = loc.localize(c["q"], tau, force=True)
+                    dt = 1e3 * (time.perf_counter() - t)
+                    dc = 1e3 * (time.process_time() - tc)
+                    opt = est.optimum or est.best
+                    rows.append(dict(
+                        sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
+                        ok_opt=opt.link == link,
+                        err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
+                        cov=est.region.contains_face(body, face), size=est.region.count,
+                        poss=est.region.possible, ms=dt, cpu=dc,
+                        solves=est.stats["nnls_solves"], r2=opt.residual,
+                        r2_best=est.best.residual,
+                        certified=est.stats.get("refine_certified", float("nan"))))
+                    if s == "particle" and args.stream > 0:
+                        rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
+                                               args))
     res = report(args, rows, model, ref)
     if args.scaling > 0:
         res["scaling"] = scaling(args, model if args.surface == "collision" else
