@@ -59,6 +59,11 @@ def test_env_wrapper_config_errors_are_named(tmp_path):
     both.write_text(f"{ENV}:\n  env_wrapper: {WRAPPER}\nimitation:\n  teacher: retreat_oracle\n")
     with pytest.raises(cfgmod.ConfigError, match="imitation and env_wrapper"):
         cfgmod.load(both, "ppo", ENV)
+    from touchloc.training.train import train
+
+    # the shipped default PPO config is residual: cloning is pointed at the -bc config
+    with pytest.raises(cfgmod.ConfigError, match="PlanarArmRecovery-v0-ppo-bc.yaml"):
+        train(ENV, "ppo", imitation="retreat_oracle", out=tmp_path / "never")
     ok = tmp_path / "ok.yaml"
     ok.write_text(f"{ENV}:\n  env_wrapper:\n    - {WRAPPER}:\n        scale: 0.3\n")
     assert cfgmod.load(ok, "ppo", ENV).env_wrapper == [(WRAPPER, {"scale": 0.3})]

@@ -177,8 +177,10 @@ def train(
     if imitation is not None:
         cfg.imitation = _imitation_override(cfg, imitation, algo)
     if cfg.imitation is not None and cfg.env_wrapper:
-        raise cfgmod.ConfigError("imitation and env_wrapper together are not supported (the "
-                                 "teacher would act on the unwrapped env)")
+        raise cfgmod.ConfigError(
+            f"{cfg.source}: imitation and env_wrapper together are not supported (the teacher "
+            f"would act on the unwrapped env); for behaviour cloning use --config "
+            f"training/configs/{cfgmod.env_short_name(env_id)}-{algo}-bc.yaml")
     if localization is not None and localization not in LOCALIZATIONS:
         raise cfgmod.ConfigError(
             f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
