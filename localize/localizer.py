@@ -898,9 +898,11 @@ class Localizer:
             n_ref = int(np.searchsorted(top_r2, next_bound - self._band(stat), side="left"))
             if n_ref:
                 ref = self._refined(top[:n_ref], top_r2[:n_ref], top_beta[:n_ref])
-                if ref[0].residual > next_bound and extend is not None:
+                rk0 = self._rank[self._body_names.index(ref[0].body)]
+                if ref[0].residual > next_bound and extend is not None and rk0 >= TIE_RANK:
                     # not certified: a face outside the top may fit a point better; the same
-                    # again over the REFINE_EXTEND best relaxed faces (exact in both searches)
+                    # again over the REFINE_EXTEND best relaxed faces (exact in both searches;
+                    # not on bodies of lower rank, whose exact fits are families anyway)
                     g2, r22, beta2, nb2, spent = extend(REFINE_EXTEND)
                     stats["nnls_solves"] = stats.get("nnls_solves", 0.0) + spent
                     n2 = int(np.searchsorted(r22, nb2 - self._band(stat), side="left"))
