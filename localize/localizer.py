@@ -370,8 +370,10 @@ class Localizer:
     options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
     faces (and their exact ties) of the relaxed fit by their single-point fits
     (:func:`search.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
-    gains less than ``refine_tol``), the same in both searches; ``est.stats
-    ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
+    gains less than ``refine_tol``), the same in both searches, and over the REFINE_EXTEND
+    best when those do not certify the answer (bodies moved by >= 5 joints);
+    ``est.stats["refine_certified"]`` is 1 when the refined best is also certified best over
+    every face.
     """
 
     def __init__(
