@@ -139,3 +139,27 @@ def test_answer_is_best_refined_of_the_top(loc):
         lam, *_ = np.linalg.lstsq(A, p_B - T[0], rcond=None)
         assert np.linalg.norm(A @ lam + T[0] - p_B) <= 1e-9
         assert lam.min() >= -1e-9 and lam.sum() <= 1 + 1e-9
+
+
+def test_panda_refined_answers_agree_with_brute_force(panda_visual):
+    """On Panda's visual meshes (large faces, exact ties, answers the top does not certify,
+    hence the extended refinement): the hierarchical search's refined answer is brute
+    force's, and the answer's point fit is never below the relaxed optimum."""
+    H = Localizer(panda_visual, friction=0.5, noise_std=0.05)
+    B = Localizer(panda_visual, friction=0.5, noise_std=0.05, strategy="brute-force")
+    rng = np.random.default_rng(21)
+    extended = 0
+    for c in sample_contacts(H, 24, rng):
+        k = int(H.index.bodies[c["bi"]])
+        tau = truth_tau(panda_visual, c, k)[0] + rng.normal(scale=0.05, size=7)
+        eh = H.localize(c["q"], tau, force=True)
+        eb = B.localize(c["q"], tau, force=True)
+        assert abs(eh.best.residual - eb.best.residual) <= 1e-9 * max(1.0, eb.best.residual)
+        # the same face where the answer is identifiable (bodies of lower rank fit families
+        # of faces exactly: compare residuals there, DESIGN §3)
+        if H._rank[H._body_names.index(eh.best.body)] >= 5:
+            assert (eh.best.body, eh.best.face) == (eb.best.body, eb.best.face)
+        assert eh.best.residual >= eh.optimum.residual - 1e-12
+        extended += int(eh.stats.get("refine_extended", 0.0))
+        assert eh.stats.get("refine_extended", 0.0) == eb.stats.get("refine_extended", 0.0)
+    assert extended >= 1
