@@ -45,8 +45,6 @@ DEFAULT_SELECT = "residual"
 # exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
 # line of action the rule only costs time (families on links with few joints)
 MAX_TIES = 64
-# faces the refinement considers when the n_hypotheses best do not certify its answer
-REFINE_EXTEND = 32
 # bodies of lower rank have families of exact fits (DESIGN §3, observability): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
@@ -370,10 +368,8 @@ class Localizer:
     options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
     faces (and their exact ties) of the relaxed fit by their single-point fits
     (:func:`search.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
-    gains less than ``refine_tol``), the same in both searches, and over the REFINE_EXTEND
-    best when those do not certify the answer (bodies moved by >= 5 joints);
-    ``est.stats["refine_certified"]`` is 1 when the refined best is also certified best over
-    every face.
+    gains less than ``refine_tol``), the same in both searches; ``est.stats
+    ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
     """
 
     def __init__(
@@ -613,14 +609,8 @@ class Localizer:
             sp = np.searchsorted(need, sel)
             sel_args = (sel, r2[sel], beta[sp])
         nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
-
-        def extend(k):
-            gk = order[:k]
-            _, bk = self.solve_faces(gk)
-            return gk, r2[gk], bk, (float(rs[k]) if len(rs) > k else np.inf), float(len(gk))
-
         return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
-                            next_bound=nb, extend=extend)
+                            next_bound=nb)
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
@@ -678,21 +668,8 @@ class Localizer:
                                cell_points=cpts)
         else:
             reg = self._empty_region()
-        def extend(k):
-            # the exact top k + 1 by a second search (the first one's heap is spent)
-            self._search(ix.roots, k + 1, False, band)
-            ne = int(self._counters[0])
-            sl = self._emit[:ne]
-            gk, rk, bk = self._pool_face[sl], self._pool_r2[sl], self._pool_beta[sl]
-            if ne > k:
-                nbk = float(rk[k])
-            else:
-                nbk = float(self._hk[0]) if self._counters[1] else np.inf
-            return gk[:k], rk[:k], bk[:k], nbk, float(self._counters[3])
-
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb,
-                            extend=extend)
+                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
 
     def _search(self, roots, k_min, want_region, band):
         ix = self.index
@@ -888,7 +865,7 @@ class Localizer:
         return self._first_entry(hyps, n_tie)
 
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats, points=None, next_bound=np.inf, extend=None) -> Estimate:
+                stats, points=None, next_bound=np.inf) -> Estimate:
         hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
                                  min(n_tie, len(top)))
         optimum = hyps[0]
@@ -900,18 +877,6 @@ class Localizer:
             n_ref = int(np.searchsorted(top_r2, next_bound - self._band(stat), side="left"))
             if n_ref:
                 ref = self._refined(top[:n_ref], top_r2[:n_ref], top_beta[:n_ref])
-                rk0 = self._rank[self._body_names.index(ref[0].body)]
-                if ref[0].residual > next_bound and extend is not None and rk0 >= TIE_RANK:
-                    # not certified: a face outside the top may fit a point better; the same
-                    # again over the REFINE_EXTEND best relaxed faces (exact in both searches;
-                    # not on bodies of lower rank, whose exact fits are families anyway)
-                    g2, r22, beta2, nb2, spent = extend(REFINE_EXTEND)
-                    stats["nnls_solves"] = stats.get("nnls_solves", 0.0) + spent
-                    n2 = int(np.searchsorted(r22, nb2 - self._band(stat), side="left"))
-                    if n2 > n_ref:
-                        ref = self._refined(g2[:n2], r22[:n2], beta2[:n2])
-                        next_bound = nb2
-                    stats["refine_extended"] = 1.0
                 # then the faces not refined (their relaxed fits bound them from below)
                 done = {(h.body, h.face) for h in ref}
                 hyps = ref + [h for h in hyps if (h.body, h.face) not in done]

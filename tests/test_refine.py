@@ -142,13 +142,12 @@ def test_answer_is_best_refined_of_the_top(loc):
 
 
 def test_panda_refined_answers_agree_with_brute_force(panda_visual):
-    """On Panda's visual meshes (large faces, exact ties, answers the top does not certify,
-    hence the extended refinement): the hierarchical search's refined answer is brute
-    force's, and the answer's point fit is never below the relaxed optimum."""
+    """On Panda's visual meshes (large faces, exact ties, families on links moved by few
+    joints): the hierarchical search's refined answer is brute force's, and the answer's
+    point fit is never below the relaxed optimum."""
     H = Localizer(panda_visual, friction=0.5, noise_std=0.05)
     B = Localizer(panda_visual, friction=0.5, noise_std=0.05, strategy="brute-force")
     rng = np.random.default_rng(21)
-    extended = 0
     for c in sample_contacts(H, 24, rng):
         k = int(H.index.bodies[c["bi"]])
         tau = truth_tau(panda_visual, c, k)[0] + rng.normal(scale=0.05, size=7)
@@ -160,6 +159,4 @@ def test_panda_refined_answers_agree_with_brute_force(panda_visual):
         if H._rank[H._body_names.index(eh.best.body)] >= 5:
             assert (eh.best.body, eh.best.face) == (eb.best.body, eb.best.face)
         assert eh.best.residual >= eh.optimum.residual - 1e-12
-        extended += int(eh.stats.get("refine_extended", 0.0))
-        assert eh.stats.get("refine_extended", 0.0) == eb.stats.get("refine_extended", 0.0)
-    assert extended >= 1
+        assert eh.stats["refined"] == eb.stats["refined"]
