@@ -190,11 +190,7 @@ class RecoveryEnv(gym.Env):
             if localization == "estimate" else None
         )
         if self.localizer is not None:
-            # a throwaway query loads the compiled search now, not at the first contact
-            # (~70 ms once per process)
-            self.localizer.localize(np.zeros(self.model.n_joints),
-                                    np.ones(self.model.n_joints), force=True)
-            self.localizer.reset()
+            self._warm_up()
         chain = self.model.chain
         if tuple(chain.joint_names) != tuple(self.arm.joint_names):
             raise RuntimeError(
@@ -255,6 +251,21 @@ class RecoveryEnv(gym.Env):
         self.obstacle = None
         self.scenario: Scenario | None = None
         self._ready = False
+
+    def _warm_up(self) -> None:
+        """Throwaway queries that load the compiled search and refinement now, not at the
+        first contact (~60 ms once per process): a pushed face of the last body, at rest."""
+        n = self.model.n_joints
+        q = np.zeros(n)
+        body = self.model.bodies[-1]
+        X = forward_kinematics(self.model.chain, q)[body.root]
+        p_W = X[:3, :3] @ body.triangles[0].mean(axis=0) + X[:3, 3]
+        J = point_jacobian(self.model.chain, forward_kinematics(self.model.chain, q),
+                           body.root, p_W)
+        tau = J.T @ (-20.0 * (X[:3, :3] @ body.normals[0]))
+        for t in (np.ones(n), tau):
+            self.localizer.localize(q, t, force=True)
+        self.localizer.reset()
 
     # -- episode ---------------------------------------------------------------------------
     def reset(
