@@ -90,6 +90,7 @@ def test_saved_residual_policy_acts_on_raw_observations_as_in_training(residual_
     policy = SB3Policy(residual_run)
     assert policy.config["env_wrapper"] == [{WRAPPER: {"base": "retreat_localized", "scale": 0.5}}]
     plain, wrapped = gym.make(ENV), ResidualWrapper(gym.make(ENV), scale=0.5)
+    assert policy.obs_shape == plain.observation_space.shape  # what compare checks
     policy.bind(plain.unwrapped.robot_info)
     obs_p, info = plain.reset(seed=7)
     policy.reset(info)

@@ -193,7 +193,7 @@ def compare(
     todo = [(a, loc) for a in agents(env_id, baselines, policies) for loc in localizations]
     for (kind, name, agent), loc in todo:
         if kind == "policy":
-            want = tuple(agent.model.observation_space.shape)
+            want = tuple(agent.obs_shape)
             if shapes[loc] != want:
                 print(f"compare: {name} cannot see localization={loc} "
                       f"(obs {shapes[loc]} vs {want})", file=sys.stderr)

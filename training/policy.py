@@ -137,6 +137,15 @@ class SB3Policy:
         z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
         return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
 
+    @property
+    def obs_shape(self) -> tuple[int, ...]:
+        """The shape of the raw env observation the policy acts on (the model's input minus
+        what its adapters append)."""
+        shape = tuple(self.model.observation_space.shape)
+        extra = sum(cls.extra_dims(self.model.action_space.shape[0])
+                    for cls, _ in self._adapter_specs)
+        return (shape[0] - extra, *shape[1:])
+
     def bind(self, robot: Any) -> SB3Policy:
         """Attach the robot (``env.unwrapped.robot_info``) a wrapped policy's adapters need
         (e.g. the residual's base planner); a no-op for plain policies."""

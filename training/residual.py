@@ -68,6 +68,11 @@ class Residual:
         return np.clip(self.a_base + self.scale * r, -1.0, 1.0).astype(np.float32)
 
     @staticmethod
+    def extra_dims(action_dim: int) -> int:
+        """Entries this adapter appends to the env's observation."""
+        return int(action_dim)
+
+    @staticmethod
     def extend_space(space: spaces.Box, dof: int) -> spaces.Box:
         """The observation space with the base action's [-1, 1]ⁿ appended."""
         low = np.concatenate([space.low, -np.ones(dof)]).astype(np.float32)
