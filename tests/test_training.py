@@ -168,6 +168,8 @@ def test_real_env_train_then_evaluate_is_reproducible(planar_run):
         d.pop("wall_s", None)
     assert first == again
     assert first["episodes"] == 2 and 0.0 <= first["success_rate"] <= 1.0
+    assert len(first["outcomes"]) == 2
+    assert first["outcomes"].count("success") / 2 == first["success_rate"]
 
 
 def test_shipped_policies_load_and_act():

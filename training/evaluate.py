@@ -102,6 +102,9 @@ def evaluate(
         "success_by_link": {k: float(np.mean(v)) for k, v in sorted(per_link.items())},
         "episodes_by_link": {k: len(v) for k, v in sorted(per_link.items())},
         "steps": steps,
+        # per episode (seed i is seed + i): outcomes of two agents on the same seeds pair up
+        "outcomes": ["success" if r["is_success"] else ("damage" if r["damage"] else "timeout")
+                     for r in rows],
         "wall_s": round(wall, 1),
         "env_kwargs": {k: v for k, v in env_kwargs.items() if isinstance(v, str | int | float)},
     }
