@@ -258,10 +258,10 @@ class RecoveryEnv(gym.Env):
         n = self.model.n_joints
         q = np.zeros(n)
         body = self.model.bodies[-1]
-        X = forward_kinematics(self.model.chain, q)[body.root]
+        XS = forward_kinematics(self.model.chain, q)
+        X = XS[body.root]
         p_W = X[:3, :3] @ body.triangles[0].mean(axis=0) + X[:3, 3]
-        J = point_jacobian(self.model.chain, forward_kinematics(self.model.chain, q),
-                           body.root, p_W)
+        J = point_jacobian(self.model.chain, XS, body.root, p_W)
         tau = J.T @ (-20.0 * (X[:3, :3] @ body.normals[0]))
         for t in (np.ones(n), tau):
             self.localizer.localize(q, t, force=True)

@@ -194,20 +194,33 @@ def resolve(
         cfg.normalize = _normalize(data.pop("normalize"), path)  # type: ignore[assignment]
     if "env_wrapper" in data:
         cfg.env_wrapper = env_wrappers(data.pop("env_wrapper"), path)
-        if cfg.env_wrapper and cfg.imitation is not None:
-            raise ConfigError(f"{path}: imitation and env_wrapper together are not supported "
-                              "(the teacher would act on the unwrapped env)")
+        check_wrapper_without_imitation(cfg, env_id)
     if cfg.n_envs < 1 or cfg.n_timesteps < 1:
         raise ConfigError(f"{path}: n_envs and n_timesteps must be positive")
     cfg.hyperparams = data
     return cfg
 
 
+def check_wrapper_without_imitation(cfg: TrainConfig, env_id: str = "") -> None:
+    """An ``env_wrapper`` and an ``imitation:`` section cannot be combined: the teacher would
+    act on the unwrapped env. The error points at the behaviour-cloning config."""
+    if cfg.env_wrapper and cfg.imitation is not None:
+        hint = (f"; for behaviour cloning use --config training/configs/"
+                f"{env_short_name(env_id)}-{cfg.algo}-bc.yaml" if env_id else "")
+        raise ConfigError(f"{cfg.source}: imitation and env_wrapper together are not supported "
+                          f"(the teacher would act on the unwrapped env){hint}")
+
+
+def _import_class(name: str) -> type:
+    import importlib
+
+    module, _, cls = str(name).rpartition(".")
+    return getattr(importlib.import_module(module), cls)
+
+
 def env_wrappers(value: Any, path: str = "<config>") -> list[tuple[str, dict[str, Any]]]:
     """Validate a zoo ``env_wrapper`` value: ``"module.Class"``, ``{"module.Class": kwargs}``
     or a list of them. Each class must import; returns [(import path, kwargs), ...]."""
-    import importlib
-
     if value is None:
         return []
     items = value if isinstance(value, list) else [value]
@@ -221,9 +234,8 @@ def env_wrappers(value: Any, path: str = "<config>") -> list[tuple[str, dict[str
         else:
             raise ConfigError(f"{path}: env_wrapper entries must be 'module.Class' or "
                               f"{{'module.Class': {{kwargs}}}}, got {item!r}")
-        module, _, cls = str(name).rpartition(".")
         try:
-            getattr(importlib.import_module(module), cls)
+            _import_class(name)
         except (ImportError, AttributeError, ValueError) as exc:
             raise ConfigError(f"{path}: env_wrapper {name!r} cannot be imported: {exc}") from exc
         out.append((str(name), kwargs))
@@ -232,11 +244,8 @@ def env_wrappers(value: Any, path: str = "<config>") -> list[tuple[str, dict[str
 
 def wrap(env: Any, wrappers: list[tuple[str, dict[str, Any]]]) -> Any:
     """Apply ``env_wrappers`` output to an env, innermost first."""
-    import importlib
-
     for name, kwargs in wrappers:
-        module, _, cls = name.rpartition(".")
-        env = getattr(importlib.import_module(module), cls)(env, **kwargs)
+        env = _import_class(name)(env, **kwargs)
     return env
 
 

@@ -96,11 +96,11 @@ class SB3Policy:
         self.deterministic = deterministic
         self.obs_rms = None
         # a policy trained inside an env wrapper acts through the same composition here
+        from touchloc.training.residual import ADAPTERS
+
         self._adapter_specs = []
         for item in self.config.get("env_wrapper") or []:
             name, kwargs = next(iter(item.items())) if isinstance(item, dict) else (item, {})
-            from touchloc.training.residual import ADAPTERS
-
             if name not in ADAPTERS:
                 raise ValueError(f"{self.path}: trained inside env wrapper {name!r}, which "
                                  f"cannot be re-created around raw observations; known: "

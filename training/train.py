@@ -176,11 +176,7 @@ def train(
         cfg = cfgmod.resolve(merged, algo, env_id, f"{cfg.source} + overrides")
     if imitation is not None:
         cfg.imitation = _imitation_override(cfg, imitation, algo)
-    if cfg.imitation is not None and cfg.env_wrapper:
-        raise cfgmod.ConfigError(
-            f"{cfg.source}: imitation and env_wrapper together are not supported (the teacher "
-            f"would act on the unwrapped env); for behaviour cloning use --config "
-            f"training/configs/{cfgmod.env_short_name(env_id)}-{algo}-bc.yaml")
+    cfgmod.check_wrapper_without_imitation(cfg, env_id)
     if localization is not None and localization not in LOCALIZATIONS:
         raise cfgmod.ConfigError(
             f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
