@@ -4,7 +4,9 @@ Random single contacts (a body chosen uniformly, a face by area among its search
 uniform point on it, a force of 10–30 N uniform inside the friction cone, μ = 0.5, q uniform
 within the joint limits), τ = Jᵀf from the model plus Gaussian noise. Prints, per true link,
 correct-link % of the answer (``est.best``, per the localizer's ``select``) and of the
-minimum-residual face (``est.optimum``), position error median/p90 (mm), region coverage
+minimum-residual face (``est.optimum``), the share of trials lost beyond any ranking by
+residual (``lost%``: the answer is on a wrong link and fits τ better than the true point can,
+with any force), position error median/p90 (mm), region coverage
 (true face inside ``est.region``, cells and unresolved clusters included) and size (faces
 certified under the threshold, faces possibly under); per strategy latency median/p99, NNLS
 solves and the agreement of hierarchical with brute force (optimum residuals of the relaxed
@@ -123,6 +125,19 @@ def truth_tau(model: RobotModel, c: dict, body_index: int) -> tuple[np.ndarray, 
     return A[body_index] @ w, p_W
 
 
+def truth_floor(model: RobotModel, c: dict, body_index: int, tau: np.ndarray,
+                sigma: float) -> float:
+    """Whitened residual of the best fit of ``tau`` (n,) N·m at the true contact point with
+    any force (no cone): a lower bound on what the truth's own hypothesis can fit. A wrong-link
+    answer below it is a miss that no ranking by residual can avoid."""
+    _, A = model.body_poses(c["q"])
+    p = c["p_B"]
+    S = np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
+    M = (A[body_index][:, :3] + A[body_index][:, 3:] @ S) / sigma  # τ of a force at p
+    f, *_ = np.linalg.lstsq(M, tau / sigma, rcond=None)
+    return float(np.sum((tau / sigma - M @ f) ** 2))
+
+
 def _pct(x) -> float:
     return float(100.0 * np.mean(x)) if len(x) else float("nan")
 
@@ -174,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
             tau0, p_W = truth_tau(model, c, k)
             tau = tau0 + rng.normal(scale=sigma, size=model.n_joints)
             trials.append((c, tau0, tau, p_W, str(ref._link_names[c["g"]]), model.bodies[k].name,
-                           int(ref.index.face_id[c["g"]])))
+                           int(ref.index.face_id[c["g"]]), truth_floor(model, c, k, tau, sigma)))
         # each strategy in a pass of its own (a robot runs one: brute force's sweeps over
         # every face would leave the hierarchical search cold caches), unless --interleave
         passes = [list(locs)] if args.interleave else [[s] for s in locs]
@@ -183,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
                 c = contacts[0]
                 locs[s].localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
                                  force=True)
-            for i, (c, tau0, tau, p_W, link, body, face) in enumerate(
+            for i, (c, tau0, tau, p_W, link, body, face, floor) in enumerate(
                     tqdm(trials, desc=f"sigma={sigma} {'/'.join(names)}", leave=False,
                          disable=None)):
                 for s in names:
@@ -199,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
                     rows.append(dict(
                         sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
                         ok_opt=opt.link == link,
+                        beyond=est.best.link != link and est.best.residual < floor,
                         err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                         cov=est.region.contains_face(body, face), size=est.region.count,
                         poss=est.region.possible, ms=dt, cpu=dc,
@@ -235,7 +251,7 @@ def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma
         cpu += 1e3 * (time.process_time() - tc)
     loc.reset()
     return dict(sigma=sigma, trial=trial, strategy=f"particle-stream{args.stream}", link=link,
-                ok=est.best.link == link, ok_opt=est.best.link == link,
+                ok=est.best.link == link, ok_opt=est.best.link == link, beyond=False,
                 err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                 cov=est.region.contains_face(body, face), size=est.region.count,
                 poss=est.region.possible, ms=ms / args.stream, cpu=cpu / args.stream,
@@ -250,8 +266,8 @@ def report(args, rows, model, ref) -> dict:
     strats = list(dict.fromkeys(r["strategy"] for r in rows))
     for sigma in args.noise:
         print(f"\n== sigma = {sigma} N·m ==")
-        print(f"{'strategy':17s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'err50':>7s} "
-              f"{'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
+        print(f"{'strategy':17s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'lost%':>6s} "
+              f"{'err50':>7s} {'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
         by = res["by_noise"].setdefault(str(sigma), {})
         for s in strats:
             for lk in links:
@@ -262,6 +278,7 @@ def report(args, rows, model, ref) -> dict:
                 e = np.array([r["err"] for r in R])
                 d = dict(n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
                          optimum_link_pct=_pct([r["ok_opt"] for r in R]),
+                         beyond_ranking_pct=_pct([r["beyond"] for r in R]),
                          err_mm_median=float(np.median(e)),
                          err_mm_p90=float(np.percentile(e, 90)),
                          coverage_pct=_pct([r["cov"] for r in R]),
@@ -271,17 +288,20 @@ def report(args, rows, model, ref) -> dict:
                 if s == args.strategies[0] and sigma == main_sigma:
                     res["links"][lk] = d
                 print(f"{s:17s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
-                      f"{d['optimum_link_pct']:6.1f} {d['err_mm_median']:7.1f} "
+                      f"{d['optimum_link_pct']:6.1f} {d['beyond_ranking_pct']:6.1f} "
+                      f"{d['err_mm_median']:7.1f} "
                       f"{d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
                       f"{d['region_median']:7.0f} {d['possible_median']:7.0f}")
             R = [r for r in rows if r["sigma"] == sigma and r["strategy"] == s]
             if R:
                 tot = dict(correct_link_pct=_pct([r["ok"] for r in R]),
                            optimum_link_pct=_pct([r["ok_opt"] for r in R]),
+                           beyond_ranking_pct=_pct([r["beyond"] for r in R]),
                            coverage_pct=_pct([r["cov"] for r in R]))
                 by.setdefault(s, {})["all"] = tot
                 print(f"{s:17s} {'(all)':18s} {len(R):4d} {tot['correct_link_pct']:6.1f} "
-                      f"{tot['optimum_link_pct']:6.1f} {'':7s} {'':7s} {tot['coverage_pct']:6.1f}")
+                      f"{tot['optimum_link_pct']:6.1f} {tot['beyond_ranking_pct']:6.1f} {'':7s} "
+                      f"{'':7s} {tot['coverage_pct']:6.1f}")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
           f"cores are shared) ==\n{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
           f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'solves50':>9s} {'solves99':>9s}")

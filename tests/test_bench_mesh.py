@@ -27,3 +27,23 @@ def test_bench_mesh_small_run(tmp_path, capsys):
         assert {"correct_link_pct", "err_mm_median", "err_mm_p90", "coverage_pct"} <= set(d)
     text = capsys.readouterr().out
     assert "particle-stream3" in text and "NNLS-solve ratio" in text
+
+
+def test_truth_floor_bounds_the_true_fit():
+    """The floor is the best fit at the true point with any force: zero on noise-free τ, and
+    never above the residual of the true force itself."""
+    import numpy as np
+
+    from touchloc.localize import Localizer, RobotModel
+    from touchloc.meshes import urdf_path
+
+    model = RobotModel.from_urdf(urdf_path("curved"), surface="collision")
+    loc = Localizer(model, noise_std=0.05)
+    rng = np.random.default_rng(3)
+    for c in bench_mesh.sample_contacts(loc, 20, rng):
+        k = int(loc.index.bodies[c["bi"]])
+        tau0, _ = bench_mesh.truth_tau(model, c, k)
+        assert bench_mesh.truth_floor(model, c, k, tau0, 0.05) < 1e-12
+        tau = tau0 + rng.normal(scale=0.05, size=model.n_joints)
+        floor = bench_mesh.truth_floor(model, c, k, tau, 0.05)
+        assert 0.0 <= floor <= np.sum(((tau - tau0) / 0.05) ** 2) + 1e-9
