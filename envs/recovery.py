@@ -77,6 +77,7 @@ from touchloc.envs.task import (
 from touchloc.localize import Localizer, RobotModel
 from touchloc.localize.detect import threshold
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
+from touchloc.localize.model import with_edge_faces
 
 CONTROL_DT = 0.02  # s per env step (50 Hz)
 GOAL_TOL = 0.05  # rad, every joint
@@ -92,15 +93,20 @@ _MODELS: dict[tuple[str, str], RobotModel] = {}
 _GEOMETRY: dict[str, ArmGeometry] = {}
 
 
-def robot_model(urdf: Path, surface: str, in_plane: bool = False) -> RobotModel:
+def robot_model(urdf: Path, surface: str, in_plane: bool = False,
+                edges: bool = False) -> RobotModel:
     """The localizer's model of ``urdf`` (cached per process: meshes take a while).
+
+    ``edges``: add the normal fans of sharp convex edges as features
+    (:func:`~touchloc.localize.model.with_edge_faces`): the planar arm's wedge links have
+    corners that obstacles hit square-on, a force no face's friction cone holds.
 
     ``in_plane``: keep only faces whose normal is within 30° of the xy-plane (body frames),
     for a planar arm whose obstacles sit in its plane. Without it a cap face wins: its friction
     cone, with a large enough normal force along z (which no z-axis joint feels), holds every
     in-plane force, so it explains any τ as well as the true side face.
     """
-    key = (str(urdf), surface, in_plane)
+    key = (str(urdf), surface, in_plane, edges)
     if key not in _MODELS:
         model = RobotModel.from_urdf(urdf, surface=surface)
         if in_plane:
@@ -110,6 +116,8 @@ def robot_model(urdf: Path, surface: str, in_plane: bool = False) -> RobotModel:
                 bodies.append(replace(b, triangles=b.triangles[keep], normals=b.normals[keep],
                                       areas=b.areas[keep], face_link=b.face_link[keep]))
             model = replace(model, bodies=bodies)
+        if edges:
+            model = with_edge_faces(model)
         _MODELS[key] = model
     return _MODELS[key]
 
@@ -182,7 +190,8 @@ class RecoveryEnv(gym.Env):
         self.arm = Arm(self.sim, robot, record_link_frames=False)
         self.sensor = TorqueSensor(self.arm.dof, sensor, dt=self.sim.timestep)
         self.observer = MomentumObserver(self.arm)
-        self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar)
+        self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar,
+                                 edges=self.config.planar)
         kw = {} if strategy is None else {"strategy": strategy}
         self.localizer = (
             Localizer(self.model, friction=friction, noise_std=self.sensor.noise_std,

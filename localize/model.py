@@ -7,7 +7,7 @@ the sub-link it came from. Bodies fixed to the world feel no joint and are left 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +17,7 @@ from touchloc.localize.kinematics import forward_kinematics, wrench_to_torque
 from touchloc.localize.surface import (
     SURFACES,
     MeshReport,
+    edge_faces,
     face_normals,
     link_meshes,
     transform_triangles,
@@ -149,3 +150,23 @@ class RobotModel:
         f_B = R.T @ as_vector(f_W, "f_W", 3)
         p_B = R.T @ (as_vector(p_W, "p_W", 3) - t)
         return A[k] @ np.concatenate([f_B, np.cross(p_B, f_B)])
+
+
+def with_edge_faces(model: RobotModel, step: float = np.radians(20.0),
+                    width: float = 5e-4, max_angle: float = np.radians(150.0)) -> RobotModel:
+    """``model`` with thin faces added on every sharp convex edge of its bodies
+    (:func:`surface.edge_faces`: ``step`` rad between their normals, ``width`` m wide, none
+    on knife edges sharper than ``max_angle``), so
+    that a contact on an edge, whose force may point anywhere in the edge's normal fan,
+    has a feature that fits it. Meshes of boxes and machined parts need them; finely
+    tessellated curved surfaces have few sharp edges and gain little."""
+    bodies = []
+    for b in model.bodies:
+        T, N, src = edge_faces(b.triangles, b.normals, step=step, width=width,
+                               max_angle=max_angle)
+        area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+        bodies.append(replace(
+            b, triangles=np.concatenate([b.triangles, T]), normals=np.concatenate([b.normals, N]),
+            areas=np.concatenate([b.areas, area]),
+            face_link=np.concatenate([b.face_link, b.face_link[src]])))
+    return replace(model, bodies=bodies)

@@ -118,3 +118,56 @@ def face_normals(T: np.ndarray) -> np.ndarray:
 def transform_triangles(X: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Triangles (F, 3, 3) mapped by pose ``X`` (4, 4)."""
     return T @ X[:3, :3].T + X[:3, 3]
+
+
+def edge_faces(T: np.ndarray, N: np.ndarray, step: float = np.radians(20.0),
+               width: float = 5e-4, max_angle: float = np.radians(150.0),
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Thin faces on the sharp convex edges of triangles ``T`` (F, 3, 3) m with normals ``N``
+    (F, 3): their normal fans, as features of their own.
+
+    A contact on an edge can push along any normal between its two faces', and a face's
+    friction cone only reaches ``atan(μ)`` past its own normal: a box corner hit square-on
+    fits no face. Each convex edge whose faces' normals differ by more than ``step`` rad gets
+    strips ``width`` m wide in its supporting planes, at normals evenly spaced (at most
+    ``step`` apart) strictly between the two. Knife edges (normals more than ``max_angle``
+    apart, a wedge's apex) are left out: a fan of nearly 180° fits almost any force at one
+    point, and would explain contacts anywhere near it. Returns the strips' triangles
+    (E, 3, 3), unit normals (E, 3), and the index (E,) of the face each came from.
+    """
+    from touchloc.localize.hygiene import merged_faces
+
+    empty = (np.zeros((0, 3, 3)), np.zeros((0, 3)), np.zeros(0, np.int64))
+    if len(T) < 2:
+        return empty
+    V, F = merged_faces(np.asarray(T, float))
+    mesh = trimesh.Trimesh(V, F, process=False, validate=False)
+    adj, edges = mesh.face_adjacency, mesh.face_adjacency_edges
+    if len(adj) == 0:
+        return empty
+    n1, n2 = N[adj[:, 0]], N[adj[:, 1]]
+    angle = np.arccos(np.clip((n1 * n2).sum(axis=1), -1.0, 1.0))
+    # convex: the second face's far vertex lies below the first face's plane
+    far = mesh.face_adjacency_unshared[:, 1]
+    convex = ((V[far] - V[edges[:, 0]]) * n1).sum(axis=1) < 0.0
+    sel = np.flatnonzero(convex & (angle > step) & (angle <= max_angle))
+    tris, nrms, src = [], [], []
+    for i in sel:
+        a, b = V[edges[i, 0]], V[edges[i, 1]]
+        e = (b - a) / np.linalg.norm(b - a)
+        k = int(np.ceil(angle[i] / step)) - 1
+        for s in np.arange(1, k + 1) / (k + 1):
+            # slerp between the two normals
+            th = angle[i]
+            n = (np.sin((1 - s) * th) * n1[i] + np.sin(s * th) * n2[i]) / np.sin(th)
+            n /= np.linalg.norm(n)
+            d = np.cross(n, e) * width
+            tri = np.array([[a, b, b + d], [a, b + d, a + d]])
+            if np.cross(b - a, d) @ n < 0:  # wind so that the normal points out
+                tri = tri[:, [0, 2, 1]]
+            tris.append(tri)
+            nrms.extend([n, n])
+            src.extend([adj[i, 0]] * 2)
+    if not tris:
+        return empty
+    return np.concatenate(tris), np.array(nrms), np.array(src, np.int64)
