@@ -125,3 +125,14 @@ def test_localized_retreat_recovers_where_blind_baselines_do_not():
         env.close()
     assert wins["retreat_localized"] >= 4, wins
     assert wins["stop"] == wins["reverse"] == wins["safe_position"] == 0, wins
+
+
+def test_plan_without_any_detour_is_empty(curved):
+    """Inside a ball too big to leave, no plan exists at any size: the planner says so (and
+    then backs off to the start) instead of driving straight at the goal."""
+    rl = make_baseline("retreat_oracle", curved.unwrapped.robot_info)
+    rl.reset()
+    a = np.zeros(rl.robot.dof)
+    b = a + 0.5
+    rl.balls = [(np.zeros(3), np.array([0.0, 0.0, 1.0]), 10.0)]
+    assert rl._plan(a, b) == []

@@ -186,11 +186,22 @@ class Reverse(Baseline):
         return self.toward(q, start if self.backing else o["goal"], speed=0.75)
 
 
+#: the planner's ball radius (m) and speeds (fraction of the speed limit) where not given
+PLANNER_DEFAULTS = {"radius": 0.12, "follow_speed": 0.9, "near_speed": 0.6}
+#: per robot, chosen on seeds 3000–3099 and 5000–5199 (not the evaluation's): the planar
+#: arm's detours are long, so it follows them at full speed, and its obstacles (up to 20 cm
+#: boxes, next to 1 m links) need a bigger ball
+PLANNER_TUNED: dict[str, dict[str, float]] = {
+    "planar": {"radius": 0.16, "follow_speed": 1.0, "near_speed": 0.8},
+}
+
+
 class RetreatLocalized(Baseline):
     """Retreat along the localized normal, then detour around what was touched.
 
     ``radius``: m, the obstacle is modelled as a ball of this radius behind each localized
-    contact point (tangent to the surface there); ``margin``: m of extra clearance required
+    contact point (tangent to the surface there; default per robot, :data:`PLANNER_TUNED`);
+    ``margin``: m of extra clearance required
     from the ball; ``retreat_distance``: m the contact point backs off before planning;
     ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
     within ``slow_within`` m beyond a ball's margin; ``widen``: rad the RRT's sampling box
@@ -198,20 +209,21 @@ class RetreatLocalized(Baseline):
     around what it touched: more than 1 rad away).
     """
 
-    def __init__(self, robot: RobotInfo, radius: float = 0.12, margin: float = 0.03,
+    def __init__(self, robot: RobotInfo, radius: float | None = None, margin: float = 0.03,
                  retreat_distance: float = 0.05, retreat_speed: float = 0.15,
-                 follow_speed: float = 0.9, near_speed: float = 0.6,
+                 follow_speed: float | None = None, near_speed: float | None = None,
                  slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
                  max_points: int = 192, widen: tuple[float, ...] = (1.0, np.pi),
                  seed: int = 0) -> None:
-        self.radius = float(radius)
+        tuned = {**PLANNER_DEFAULTS, **PLANNER_TUNED.get(robot.robot, {})}
+        self.radius = float(tuned["radius"] if radius is None else radius)
         self.widen = tuple(float(w) for w in widen)
         self.margin = float(margin)
         self.retreat_distance = float(retreat_distance)
         self.retreat_speed = float(retreat_speed)
-        self.follow_speed = float(follow_speed)
+        self.follow_speed = float(tuned["follow_speed"] if follow_speed is None else follow_speed)
         self.plans = int(plans)
-        self.near_speed = float(near_speed)
+        self.near_speed = float(tuned["near_speed"] if near_speed is None else near_speed)
         self.slow_within = float(slow_within)
         self.model = robot_model(robot.urdf, "collision")
         self.chain = self.model.chain
@@ -239,6 +251,7 @@ class RetreatLocalized(Baseline):
         self.balls: list[tuple[np.ndarray, np.ndarray, float]] = []
         self.stats: dict[str, Any] = {}
         self.mode = "nominal"
+        self.replan = False
         self.path: list[np.ndarray] = []
         self.contact: tuple[int, np.ndarray, np.ndarray, float] | None = None
         self.p_B: np.ndarray | None = None
@@ -270,7 +283,8 @@ class RetreatLocalized(Baseline):
     def _plan(self, q: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         """Waypoints from q to goal clearing the balls: the straight segment if it is free,
         else RRT-Connect in joint space (inside the limits, around the box spanned by q and
-        the goal) followed by shortcutting; the balls shrink if no path is found."""
+        the goal) followed by shortcutting; the balls shrink if no path is found; [] if
+        none is found at any size."""
         self.stats = {"shrink": None, "nodes": 0, "waypoints": 0}
         for shrink in (1.0, 0.75, 0.5, 0.25):
             if self._segment_free(q, goal, shrink):
@@ -302,7 +316,7 @@ class RetreatLocalized(Baseline):
                 self.stats.update(shrink=shrink, waypoints=len(path) - 1,
                                   length=round(float(best_len), 2))
                 return path[1:]
-        return [goal]
+        return []
 
     def _escape(self, q: np.ndarray, shrink: float) -> np.ndarray | None:
         """q if it is free, else the free configuration nearest to it among random ones at
@@ -434,6 +448,11 @@ class RetreatLocalized(Baseline):
                 self.path = self._plan(q, goal)
                 self.stats["plan_ms"] = round(1e3 * (time.perf_counter() - t0), 1)
                 self.mode = "follow"
+                # no detour from here: back the way the arm came (the nominal motion swept it
+                # free), and plan again from the start; straight to the goal only without one
+                self.replan = not self.path and self.q_start is not None
+                if not self.path:
+                    self.path = [self.q_start] if self.replan else [goal]
             else:
                 J = point_jacobian(self.chain, X, self.body_links[body], p_now)
                 lam = 0.05
@@ -443,6 +462,9 @@ class RetreatLocalized(Baseline):
                 qd[((q < self.lo + 0.1) & (qd < 0)) | ((q > self.hi - 0.1) & (qd > 0))] = 0.0
                 return np.clip(qd / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
         if self.mode == "follow" and self.path:
+            if self.replan and np.abs(self.path[0] - q).max() < 0.05:
+                self.replan = False
+                self.path = self._plan(q, goal) or [goal]
             while len(self.path) > 1 and np.abs(self.path[0] - q).max() < 0.1:
                 self.path.pop(0)
             # via points are passed at full speed, except near what was touched (the ball
