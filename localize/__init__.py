@@ -9,6 +9,7 @@ Public interface (DESIGN §5)::
 
 from touchloc.localize.contact import ContactModel
 from touchloc.localize.localizer import Estimate, Hypothesis, Localizer, Region
-from touchloc.localize.model import Body, RobotModel
+from touchloc.localize.model import Body, RobotModel, with_edge_faces
 
-__all__ = ["Body", "ContactModel", "Estimate", "Hypothesis", "Localizer", "Region", "RobotModel"]
+__all__ = ["Body", "ContactModel", "Estimate", "Hypothesis", "Localizer", "Region", "RobotModel",
+           "with_edge_faces"]
