@@ -161,11 +161,9 @@ def edge_faces(T: np.ndarray, N: np.ndarray, step: float = np.radians(20.0),
             th = angle[i]
             n = (np.sin((1 - s) * th) * n1[i] + np.sin(s * th) * n2[i]) / np.sin(th)
             n /= np.linalg.norm(n)
+            # (b - a) × (n × e) is along +n (n ⊥ e): this winding points the strip outward
             d = np.cross(n, e) * width
-            tri = np.array([[a, b, b + d], [a, b + d, a + d]])
-            if np.cross(b - a, d) @ n < 0:  # wind so that the normal points out
-                tri = tri[:, [0, 2, 1]]
-            tris.append(tri)
+            tris.append(np.array([[a, b, b + d], [a, b + d, a + d]]))
             nrms.extend([n, n])
             src.extend([adj[i, 0]] * 2)
     if not tris:
