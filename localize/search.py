@@ -742,16 +742,23 @@ def assemble(hk, hitem, size, thr, want, pool_face, g, r2, n_in, best, cells, ck
 
 
 @njit(cache=True)
+def _gram2(u, v, r):
+    """Normal equations of a 2-column least squares on 6-vectors: (u·u, u·v, v·v, r·u, r·v)."""
+    uu = uv = vv = ru = rv = 0.0
+    for i in range(6):
+        uu += u[i] * u[i]
+        uv += u[i] * v[i]
+        vv += v[i] * v[i]
+        ru += r[i] * u[i]
+        rv += r[i] * v[i]
+    return uu, uv, vv, ru, rv
+
+
+@njit(cache=True)
 def _tri_ls(a, g1, g2, l1, l2):
     """argmin over the triangle λ1, λ2 ≥ 0, λ1 + λ2 ≤ 1 of ||a + λ1 g1 + λ2 g2||² (6-vectors),
     never worse than the current (l1, l2). Returns (λ1, λ2)."""
-    A11 = A12 = A22 = b1 = b2 = 0.0
-    for i in range(6):
-        A11 += g1[i] * g1[i]
-        A12 += g1[i] * g2[i]
-        A22 += g2[i] * g2[i]
-        b1 += a[i] * g1[i]
-        b2 += a[i] * g2[i]
+    A11, A12, A22, b1, b2 = _gram2(g1, g2, a)
     # objective up to the constant ||a||²
     best1, best2 = l1, l2
     fb = 2 * (b1 * l1 + b2 * l2) + A11 * l1 * l1 + 2 * A12 * l1 * l2 + A22 * l2 * l2
@@ -820,6 +827,17 @@ def _clamp_tri(l1, l2):
         l1 /= s
         l2 /= s
     return l1, l2
+
+
+@njit(cache=True)
+def _accept(An, x, xb, nc, Q, tact, act, nt):
+    """Keep the fit just made: its coefficients into xb, its active set (tact, nt entries)
+    into act; returns the size of its active basis (rows of Q)."""
+    for c in range(nc):
+        xb[c] = x[c]
+    for c in range(nt):
+        act[c] = tact[c]
+    return _active_basis(An, x, nc, Q)
 
 
 @njit(cache=True)
@@ -1034,13 +1052,7 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
                 for i in range(6):
                     h1[i] -= d1 * Q[q, i]
                     h2[i] -= d2 * Q[q, i]
-            H11 = H12 = H22 = q1 = q2 = 0.0
-            for i in range(6):
-                H11 += h1[i] * h1[i]
-                H12 += h1[i] * h2[i]
-                H22 += h2[i] * h2[i]
-                q1 += h1[i] * rv[i]
-                q2 += h2[i] * rv[i]
+            H11, H12, H22, q1, q2 = _gram2(h1, h2, rv)
             det = H11 * H22 - H12 * H12
             prev = cur
             moved = False
@@ -1056,12 +1068,8 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
                                        w, pas, blk, idx, Lm, y, z, tact, nact)
                     if v < cur:
                         cur, l1, l2, moved = v, n1, n2, True
-                        for c in range(nc):
-                            xb[c] = x[c]
-                        nq = _active_basis(An, x, nc, Q)
+                        nq = _accept(An, x, xb, nc, Q, tact, act, nt)
                         nact = nt
-                        for c in range(nt):
-                            act[c] = tact[c]
                         break
                     step *= 0.5
             if not moved:
@@ -1073,12 +1081,8 @@ def refine_faces(Mr, t, perp2, rank, face_body, tri, dirs, nrm, kappa, gs, beta,
                                    pas, blk, idx, Lm, y, z, tact, nact)
                 if v < cur:
                     cur, l1, l2, moved = v, n1, n2, True
-                    for c in range(nc):
-                        xb[c] = x[c]
-                    nq = _active_basis(An, x, nc, Q)
+                    nq = _accept(An, x, xb, nc, Q, tact, act, nt)
                     nact = nt
-                    for c in range(nt):
-                        act[c] = tact[c]
             if not moved or prev - cur <= tol:
                 break
         r2[k] = max(cur + perp2[b], lower[k])

@@ -36,6 +36,18 @@ def _point_r2(loc, g, p_B):
     return r2
 
 
+def _noisy_best_faces(loc, c, rng, k):
+    """Prepare ``loc`` on contact ``c``'s τ plus noise (σ 0.05 N·m); the k best faces of the
+    relaxed fit, by brute force."""
+    ix = loc.index
+    b = int(ix.bodies[c["bi"]])
+    tau = truth_tau(loc.model, c, b)[0] + rng.normal(scale=0.05, size=loc.model.n_joints)
+    loc.prepare(c["q"], tau)
+    r2 = np.empty(len(ix.face_body))
+    search.brute_force(*loc._kernel_args(), r2)
+    return np.argsort(r2, kind="stable")[:k]
+
+
 def test_refine_recovers_noise_free_point_contacts(loc):
     """τ of one contact: the refined fit of its face is exact, at the contact point, with
     the contact's force (bodies moved by 6 joints: the point is unique)."""
@@ -67,12 +79,7 @@ def test_refine_between_relaxed_fit_and_point_fits(loc):
     rng = np.random.default_rng(12)
     ix = loc.index
     for c in sample_contacts(loc, 15, rng):
-        k = int(ix.bodies[c["bi"]])
-        tau = truth_tau(loc.model, c, k)[0] + rng.normal(scale=0.05, size=loc.model.n_joints)
-        loc.prepare(c["q"], tau)
-        r2 = np.empty(len(ix.face_body))
-        search.brute_force(*loc._kernel_args(), r2)
-        top = np.argsort(r2, kind="stable")[:8]
+        top = _noisy_best_faces(loc, c, rng, 8)
         rel, beta = loc.solve_faces(top)
         # every face refined: bounds of -inf
         rr, pw, _, done = loc.refine_faces(top, np.full(len(top), -np.inf), beta)
@@ -93,14 +100,8 @@ def test_refine_skips_by_bound_independent_of_tie_order(loc):
     the tie band, faces of equal bounds together: the refined set does not depend on the
     order of equal bounds."""
     rng = np.random.default_rng(13)
-    ix = loc.index
     c = sample_contacts(loc, 1, rng)[0]
-    k = int(ix.bodies[c["bi"]])
-    tau = truth_tau(loc.model, c, k)[0] + rng.normal(scale=0.05, size=loc.model.n_joints)
-    loc.prepare(c["q"], tau)
-    r2 = np.empty(len(ix.face_body))
-    search.brute_force(*loc._kernel_args(), r2)
-    top = np.argsort(r2, kind="stable")[:12]
+    top = _noisy_best_faces(loc, c, rng, 12)
     _, beta = loc.solve_faces(top)
     lower = np.zeros(len(top))  # one group of equal bounds: every face refined
     rr, _, _, done = loc.refine_faces(top, lower, beta)
