@@ -18,6 +18,14 @@ traffic; the answers are the same either way). The particle filter is reported s
 (``particle``) and after
 ``--stream`` samples of the same contact fed through ``loc.update`` (``particle-stream10``:
 accuracy of the last estimate, latency per sample).
+
+The hierarchical search is timed over ``--passes`` passes of the same trials (the other
+trials run between two runs of one query, so its caches are as cold each time): ``best50`` /
+``best99`` are the median / p99 over queries of each query's least CPU time, the search's own
+latency, while ``lat``/``cpu`` are the first pass, interference included. The shared virtual
+cores here stall a fixed compiled workload for tens of ms a few times in a thousand; the
+``control`` line times 2 ms of such work after every query so that a run shows how much of
+its tail is the machine's.
 """
 
 from __future__ import annotations
@@ -29,11 +37,13 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import RobotModel
 
 STRATS = ("hierarchical", "brute-force", "particle")
+CONTROL_MS = 2.0  # CPU time of the fixed control workload timed after each query
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time the strategies interleaved per trial (as before: each "
                              "query then runs after the others' cache traffic) instead of "
                              "one pass per strategy over the same trials")
+    parser.add_argument("--passes", type=int, default=3,
+                        help="timing passes of the hierarchical search over the same trials: "
+                             "each query's latency is also reported as its least over the "
+                             "passes (the machine's interference removed, caches as cold as "
+                             "in the first pass); a fixed compiled workload timed beside "
+                             "every query shows that interference (1: first pass only)")
     parser.add_argument("--json", type=Path, default=None)
     parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
 
@@ -175,6 +191,7 @@ def run(args: argparse.Namespace) -> int:
           f"{next(iter(locs.values())).index.dropped_buried}")
     ref = next(iter(locs.values()))
     rows = []
+    n_ctl = control_iterations(CONTROL_MS)
     for sigma in args.noise:
         rng = np.random.default_rng([args.seed, int(round(sigma * 1e6))])
         for s in args.strategies:
@@ -220,10 +237,20 @@ def run(args: argparse.Namespace) -> int:
                         poss=est.region.possible, ms=dt, cpu=dc,
                         solves=est.stats["nnls_solves"], r2=opt.residual,
                         r2_best=est.best.residual,
-                        certified=est.stats.get("refine_certified", float("nan"))))
+                        certified=est.stats.get("refine_certified", float("nan")),
+                        ms_min=dt, cpu_min=dc, control=float("nan")))
+                    if s == "hierarchical" and args.passes > 1:
+                        # the same fixed work after every query, in the same conditions
+                        tc = time.process_time()
+                        _control_work(n_ctl)
+                        rows[-1]["control"] = 1e3 * (time.process_time() - tc)
                     if s == "particle" and args.stream > 0:
                         rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
                                                args))
+            if names == ["hierarchical"] and args.passes > 1:
+                retime(locs["hierarchical"], trials, [r for r in rows if r["sigma"] == sigma
+                                                      and r["strategy"] == "hierarchical"],
+                       args.passes - 1, f"sigma={sigma} timing passes")
     res = report(args, rows, model, ref)
     if args.scaling > 0:
         res["scaling"] = scaling(args, model if args.surface == "collision" else
@@ -232,6 +259,44 @@ def run(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps(res, indent=1))
         print(f"wrote {args.json}")
     return 0
+
+
+@njit(cache=True)
+def _control_work(n: int) -> float:
+    # a fixed compiled workload: its spread over repeats is the machine's, not the search's
+    s = 0.0
+    for i in range(n):
+        s += np.sqrt(i + 1e-9 * s)
+    return s
+
+
+def control_iterations(cpu_ms: float) -> int:
+    """Iterations (int) of the control workload that take about ``cpu_ms`` of CPU time."""
+    _control_work(10)
+    n = 200_000
+    t = time.process_time()
+    _control_work(n)
+    per = max(time.process_time() - t, 1e-6) / n
+    return max(int(1e-3 * cpu_ms / per), 1)
+
+
+def retime(loc: Localizer, trials: list, rows: list[dict], passes: int, desc: str) -> None:
+    """Time ``passes`` more passes of ``loc.localize`` over ``trials``, keeping each query's
+    least wall and CPU time in ``rows`` (``ms_min``, ``cpu_min``). Between two runs of one
+    query the other trials run, so the caches are as cold as in the first pass; the answers
+    must not change."""
+    from tqdm import tqdm
+
+    for _ in tqdm(range(passes), desc=desc, leave=False, disable=None):
+        for (c, _, tau, *_), r in zip(trials, rows):
+            t, tc = time.perf_counter(), time.process_time()
+            est = loc.localize(c["q"], tau, force=True)
+            dt = 1e3 * (time.perf_counter() - t)
+            dc = 1e3 * (time.process_time() - tc)
+            if est.best.residual != r["r2_best"]:
+                raise RuntimeError("the same query gave another answer on a timing pass")
+            r["ms_min"] = min(r["ms_min"], dt)
+            r["cpu_min"] = min(r["cpu_min"], dc)
 
 
 def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma: float,
@@ -255,7 +320,8 @@ def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma
                 err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                 cov=est.region.contains_face(body, face), size=est.region.count,
                 poss=est.region.possible, ms=ms / args.stream, cpu=cpu / args.stream,
-                solves=est.stats["nnls_solves"], r2=est.best.residual)
+                solves=est.stats["nnls_solves"], r2=est.best.residual,
+                ms_min=ms / args.stream, cpu_min=cpu / args.stream, control=float("nan"))
 
 
 def report(args, rows, model, ref) -> dict:
@@ -303,32 +369,50 @@ def report(args, rows, model, ref) -> dict:
                       f"{tot['optimum_link_pct']:6.1f} {tot['beyond_ranking_pct']:6.1f} {'':7s} "
                       f"{'':7s} {tot['coverage_pct']:6.1f}")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
-          f"cores are shared) ==\n{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
-          f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'solves50':>9s} {'solves99':>9s}")
+          f"cores are shared; best: each query's least CPU time over {args.passes} passes) ==\n"
+          f"{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
+          f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'best50':>7s} {'best99':>7s} {'solves50':>9s} "
+          f"{'solves99':>9s}")
     for s in strats:
         R = [r for r in rows if r["strategy"] == s]
         ms = np.array([r["ms"] for r in R])
         cpu = np.array([r["cpu"] for r in R])
         sol = np.array([r["solves"] for r in R])
+        best = np.array([r["cpu_min"] for r in R])
         d = dict(latency_ms_median=float(np.median(ms)),
                  latency_ms_p99=float(np.percentile(ms, 99)),
                  cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),
+                 cpu_ms_best_median=float(np.median(best)),
+                 cpu_ms_best_p99=float(np.percentile(best, 99)),
                  solves_median=float(np.median(sol)), solves_p99=float(np.percentile(sol, 99)),
                  n=len(R))
         res["strategies"][s] = d
         print(f"{s:17s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
-              f"{d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} {d['solves_median']:9.0f} "
-              f"{d['solves_p99']:9.0f}")
+              f"{d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} {d['cpu_ms_best_median']:7.2f} "
+              f"{d['cpu_ms_best_p99']:7.2f} {d['solves_median']:9.0f} {d['solves_p99']:9.0f}")
         for sigma in args.noise:
             S = [r for r in R if r["sigma"] == sigma]
             if len(args.noise) > 1 and S:
                 ms = np.array([r["ms"] for r in S])
                 cpu = np.array([r["cpu"] for r in S])
                 sol = np.array([r["solves"] for r in S])
+                best = np.array([r["cpu_min"] for r in S])
                 print(f"  sigma {sigma:<9g} {len(S):5d} {np.median(ms):9.2f} "
                       f"{np.percentile(ms, 99):9.2f} {np.median(cpu):9.2f} "
-                      f"{np.percentile(cpu, 99):9.2f} {np.median(sol):9.0f} "
+                      f"{np.percentile(cpu, 99):9.2f} {np.median(best):7.2f} "
+                      f"{np.percentile(best, 99):7.2f} {np.median(sol):9.0f} "
                       f"{np.percentile(sol, 99):9.0f}")
+        ctl = np.array([r["control"] for r in R if r["control"] == r["control"]])
+        if len(ctl):
+            # the same fixed work every time: its tail is the machine's interference
+            d["control_cpu_ms_median"] = float(np.median(ctl))
+            d["control_cpu_ms_p99"] = float(np.percentile(ctl, 99))
+            d["control_over_10ms"] = int((ctl > 10.0).sum())
+            d["over_10ms"] = int((cpu > 10.0).sum())
+            print(f"  control: {CONTROL_MS:g} ms of fixed work timed after each query: CPU median "
+                  f"{d['control_cpu_ms_median']:.2f} ms, p99 {d['control_cpu_ms_p99']:.2f} ms, "
+                  f"over 10 ms {d['control_over_10ms']} of {len(ctl)} (the queries' first "
+                  f"pass: {d['over_10ms']} of {len(cpu)})")
     if "hierarchical" in args.strategies and "brute-force" in args.strategies:
         H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == "hierarchical"}
         B = [r for r in rows if r["strategy"] == "brute-force"]

@@ -22,6 +22,12 @@ def test_bench_mesh_small_run(tmp_path, capsys):
         d = res["strategies"][s]
         assert d["n"] == 4 and d["latency_ms_median"] > 0 and d["solves_median"] > 0
     assert res["agreement_pct"] == 100.0
+    h = res["strategies"]["hierarchical"]
+    # each query's least time over the passes can only undercut its first pass
+    assert 0 < h["cpu_ms_best_median"] <= h["cpu_ms_median"]
+    assert h["cpu_ms_best_p99"] <= h["cpu_ms_p99"]
+    # the control workload ran after every hierarchical query (default 3 passes)
+    assert h["control_cpu_ms_median"] > 0 and 0 <= h["control_over_10ms"] <= 4
     assert "particle-stream3" in res["by_noise"]["0.05"]
     for d in res["links"].values():
         assert {"correct_link_pct", "err_mm_median", "err_mm_p90", "coverage_pct"} <= set(d)
