@@ -369,7 +369,8 @@ def report(args, rows, model, ref) -> dict:
                       f"{tot['optimum_link_pct']:6.1f} {tot['beyond_ranking_pct']:6.1f} {'':7s} "
                       f"{'':7s} {tot['coverage_pct']:6.1f}")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
-          f"cores are shared; best: each query's least CPU time over {args.passes} passes) ==\n"
+          f"cores are shared; best: each hierarchical query's least CPU time over "
+          f"{args.passes} passes, the others timed once) ==\n"
           f"{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
           f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'best50':>7s} {'best99':>7s} {'solves50':>9s} "
           f"{'solves99':>9s}")
@@ -408,11 +409,12 @@ def report(args, rows, model, ref) -> dict:
             d["control_cpu_ms_median"] = float(np.median(ctl))
             d["control_cpu_ms_p99"] = float(np.percentile(ctl, 99))
             d["control_over_10ms"] = int((ctl > 10.0).sum())
-            d["over_10ms"] = int((cpu > 10.0).sum())
+            first = np.array([r["cpu"] for r in R if r["control"] == r["control"]])
+            d["over_10ms"] = int((first > 10.0).sum())
             print(f"  control: {CONTROL_MS:g} ms of fixed work timed after each query: CPU median "
                   f"{d['control_cpu_ms_median']:.2f} ms, p99 {d['control_cpu_ms_p99']:.2f} ms, "
                   f"over 10 ms {d['control_over_10ms']} of {len(ctl)} (the queries' first "
-                  f"pass: {d['over_10ms']} of {len(cpu)})")
+                  f"pass: {d['over_10ms']} of {len(first)})")
     if "hierarchical" in args.strategies and "brute-force" in args.strategies:
         H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == "hierarchical"}
         B = [r for r in rows if r["strategy"] == "brute-force"]
