@@ -48,12 +48,13 @@ def run(args: argparse.Namespace) -> int:
               f"(statistic {u.statistic:.0f} > {u._threshold:.0f})")
         print(f"  true contact      link {tc.get('link', '-'):18s} p_W = "
               f"{np.round(tc.get('p_W', np.zeros(3)), 3).tolist()} m")
-        if est is not None and est.best is not None:
-            err = np.linalg.norm(est.best.point_world - tc.get("p_W", np.zeros(3)))
-            print(f"  estimated contact link {est.best.link:18s} p_W = "
-                  f"{np.round(est.best.point_world, 3).tolist()} m  (error {1e3 * err:.0f} mm, "
-                  f"normal {np.round(est.best.normal_world, 2).tolist()}, link confidence "
-                  f"{est.best.confidence:.2f}, {est.stats.get('time_ms', float('nan')):.1f} ms)")
+        h = u.last_hypothesis
+        if est is not None and h is not None:
+            err = np.linalg.norm(h.point_world - tc.get("p_W", np.zeros(3)))
+            print(f"  estimated contact link {h.link:18s} p_W = "
+                  f"{np.round(h.point_world, 3).tolist()} m  (error {1e3 * err:.0f} mm, "
+                  f"normal {np.round(h.normal_world, 2).tolist()}, link confidence "
+                  f"{h.confidence:.2f}, {est.stats.get('time_ms', float('nan')):.1f} ms)")
         else:
             print("  estimated contact: none")
         print(f"  contact force at detection {tc.get('force', float('nan')):.1f} N")
@@ -103,7 +104,8 @@ def _snapshots(env, est, tc: dict) -> dict:
     u = env.unwrapped
     env.render()  # places the env's own markers
     p_true = tc.get("p_W")
-    p_est = None if est is None or est.best is None else est.best.point_world
+    h = u.last_hypothesis  # the estimate's hypothesis the observation shows
+    p_est = None if h is None else h.point_world
     centre = p_true if p_true is not None else (p_est if p_est is not None else np.zeros(3))
     cam = u.config.camera
     wide = Renderer(u.sim, dict(target=tuple(0.5 * (np.asarray(centre) + cam["target"])),
@@ -136,9 +138,8 @@ def _snapshots(env, est, tc: dict) -> dict:
     for body in dots + close.markers:
         u.sim.client.removeBody(body)
     tau_fit = None
-    if est is not None and est.best is not None:
-        tau_fit = u.model.torque(u.arm.q, est.best.link, est.best.point_world,
-                                 est.best.force_world)
+    if h is not None:
+        tau_fit = u.model.torque(u.arm.q, h.link, h.point_world, h.force_world)
     return {"scene": scene, "zoom": zoom, "tau": u.tau.copy(), "tau_fit": tau_fit,
             "p_est": p_est, "p_true": p_true}
 
@@ -181,7 +182,7 @@ def _figure(path: Path, shots: dict, trace: dict, env, est, tc: dict, outcome: s
     err = (np.linalg.norm(p_est - p_true) * 1e3
            if p_est is not None and p_true is not None else float("nan"))
     fig.suptitle(f"{u.spec.id if u.spec else 'touchloc'}: hit on {tc.get('link', '?')}, "
-                 f"localized on {est.best.link if est is not None and est.best else '-'}, "
+                 f"localized on {h.link if (h := u.last_hypothesis) is not None else '-'}, "
                  f"error {err:.0f} mm")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

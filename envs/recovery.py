@@ -63,6 +63,7 @@ from gymnasium import spaces
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
+from touchloc.envs.freespace import free_configurations, plausible
 from touchloc.envs.observer import MomentumObserver, TorqueSensor
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
@@ -88,6 +89,8 @@ FALSE_ALARM = 1e-6  # per test, detector and localizer
 LOCALIZATION = ("estimate", "oracle", "none")
 START_MODES = ("detection", "motion")
 MAX_NOMINAL_RETRIES = 20
+TRAIL_STEP = 0.02  # rad (max over joints) between kept configurations of the free trail
+TRAIL_MAX = 256  # configurations of the trail kept (the latest)
 
 _MODELS: dict[tuple[str, str], RobotModel] = {}
 _GEOMETRY: dict[str, ArmGeometry] = {}
@@ -225,6 +228,7 @@ class RecoveryEnv(gym.Env):
         self._chain_index = {b.name: chain.link_index(b.name) for b in self.model.bodies}
         self._frame_index = {nm: i for i, nm in enumerate(chain.link_names)}
         self._geom_chain = [(nm, chain.link_index(nm)) for nm in self.geometry.links]
+        self._frame_of = dict(self._geom_chain)
 
         # observation layout and bounds
         K = len(self.bodies)
@@ -345,6 +349,8 @@ class RecoveryEnv(gym.Env):
         self.success = False
         self.n_steps = 0
         self.last_estimate = None
+        self.last_hypothesis = None  # the hypothesis of last_estimate shown in the observation
+        self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
         # sensor tare at rest at the start (the robot does this before moving)
         self.arm.hold(scen.q_start)
         for _ in range(self.sensor.spec.tare_steps):
@@ -448,6 +454,11 @@ class RecoveryEnv(gym.Env):
         w = self.tau / self._sigma
         self.statistic = float(w @ w)
         self.detected = self.statistic > self._threshold
+        if not self.detected:
+            q = self.arm._state()[0]
+            if not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP:
+                self.trail.append(q.copy())
+                del self.trail[:-TRAIL_MAX]
         if self.detected and self.t_first_detect is None:
             self.t_first_detect = self.sim.time
             self._n_detect = self.sim.n_steps
@@ -500,14 +511,20 @@ class RecoveryEnv(gym.Env):
             self.separated = True
             self.t_separation = self._since_detection()
         self.last_estimate = None
+        self.last_hypothesis = None
         if self.localization == "oracle" and self.in_contact:
             tc = self.true_contact
             self._set_contact(tc["link"], tc["p_W"], tc["n_W"], tc["force"], 1.0)
         elif self.localization == "estimate" and self.detected:
             est = self.localizer.localize(self.arm.q, self.tau)
             if est.best is not None:
-                b = est.best
+                # of the exact ties, the first whose obstacle side is not where the arm has
+                # been without touching anything (nor at the goal)
+                Q = free_configurations(self.trail, self.scenario.q_goal)
+                b = plausible(est.hypotheses, self.geometry.halfspaces, self._frame_of,
+                              self.model.chain, Q)[0]
                 self.last_estimate = est
+                self.last_hypothesis = b
                 self._set_contact(b.link, b.point_world, b.normal_world,
                                   float(np.linalg.norm(b.force_world)), b.confidence)
         return recontact

@@ -30,6 +30,7 @@ import fcl
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from touchloc.envs.freespace import hull_halfspaces
 from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, link_surfaces
 from touchloc.envs.scenarios import smoothstep
 from touchloc.localize.kinematics import forward_kinematics
@@ -164,18 +165,22 @@ class ArmGeometry:
         self.meshes = {n: surfaces[n] for n in self.links}
         self.objects: dict[str, list[fcl.CollisionObject]] = {}
         self.spheres: dict[str, tuple[np.ndarray, float]] = {}  # bounding sphere, link frame
+        # the same hulls as half-spaces (link frame): point-inside tests without fcl
+        self.halfspaces: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         for n in self.links:
             m = surfaces[n]
             c = 0.5 * (m.vertices.min(axis=0) + m.vertices.max(axis=0))
             self.spheres[n] = (c, float(np.linalg.norm(m.vertices - c, axis=1).max()))
-            objs = []
+            objs, hulls = [], []
             for piece in m.split(only_watertight=False) or [m]:
                 h = piece.convex_hull
                 faces = np.hstack([np.full((len(h.faces), 1), 3), h.faces]).ravel()
                 geom = fcl.Convex(np.asarray(h.vertices, float), len(h.faces),
                                   faces.astype(np.int32))
                 objs.append(fcl.CollisionObject(geom))
+                hulls.append(h)
             self.objects[n] = objs
+            self.halfspaces[n] = hull_halfspaces(hulls)
         self._poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
     def pose(self, X_WL: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
