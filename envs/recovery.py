@@ -52,7 +52,7 @@ Reward terms and weights: :mod:`touchloc.envs.reward`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -93,7 +93,7 @@ TRAIL_STEP = 0.02  # rad (max over joints) between kept configurations of the fr
 TRAIL_MAX = 256  # configurations of the trail kept (the latest)
 
 _MODELS: dict[tuple[str, str], RobotModel] = {}
-_GEOMETRY: dict[str, ArmGeometry] = {}
+_GEOMETRY: dict[tuple, ArmGeometry] = {}
 
 
 def robot_model(urdf: Path, surface: str, in_plane: bool = False,
@@ -125,6 +125,14 @@ def robot_model(urdf: Path, surface: str, in_plane: bool = False,
     return _MODELS[key]
 
 
+def arm_geometry(urdf: Path, links: list[str] | tuple[str, ...]) -> ArmGeometry:
+    """The collision geometry of ``links`` of ``urdf`` (cached per process)."""
+    key = (str(urdf), tuple(links))
+    if key not in _GEOMETRY:
+        _GEOMETRY[key] = ArmGeometry(urdf, list(links))
+    return _GEOMETRY[key]
+
+
 @dataclass(frozen=True)
 class RobotInfo:
     """What a controller of the real robot would know: its URDF, limits, control period, the
@@ -141,6 +149,18 @@ class RobotInfo:
     goal_tol: float
     layout: dict[str, slice]
     bodies: tuple[str, ...]  # one-hot order: localizer body (root link) names
+    #: the localizer the env runs: ``robot_model`` options (surface, in_plane, edges) and
+    #: ``Localizer`` keywords (friction, noise_std, false_alarm_rate), to run it again
+    localizer: dict[str, Any] = field(default_factory=dict)
+    max_lead: float = 0.2  # rad the position reference may lead the arm (MAX_LEAD)
+    links: tuple[str, ...] = ()  # the base and the links, as ``arm_geometry`` takes them
+
+    def make_localizer(self) -> Localizer:
+        """A Localizer like the env's (same model, friction, noise and false-alarm rate)."""
+        kw = dict(self.localizer)
+        model = robot_model(self.urdf, kw.pop("surface", "collision"),
+                            in_plane=kw.pop("in_plane", False), edges=kw.pop("edges", False))
+        return Localizer(model, **kw)
 
 
 class RecoveryEnv(gym.Env):
@@ -209,10 +229,7 @@ class RecoveryEnv(gym.Env):
                 f"joint order differs between PyBullet {self.arm.joint_names} and the "
                 f"localizer's model {chain.joint_names}"
             )
-        key = str(self.arm.urdf)
-        if key not in _GEOMETRY:
-            _GEOMETRY[key] = ArmGeometry(self.arm.urdf, [self.arm.base_name, *self.arm.link_names])
-        self.geometry = _GEOMETRY[key]
+        self.geometry = arm_geometry(self.arm.urdf, [self.arm.base_name, *self.arm.link_names])
         self.task = RecoveryTask(
             self.config, chain, self.arm.lower, self.arm.upper, self.arm.has_limits,
             self.geometry, self.arm.base_name, obstacle_size=obstacle_size,
@@ -259,6 +276,10 @@ class RecoveryEnv(gym.Env):
             upper=self.arm.upper.copy(), has_limits=self.arm.has_limits.copy(),
             max_speed=self.max_speed.copy(), control_dt=CONTROL_DT, goal_tol=GOAL_TOL,
             layout=dict(self.layout), bodies=self.bodies,
+            localizer=dict(surface=surface, in_plane=self.config.planar,
+                           edges=self.config.planar, friction=friction,
+                           noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM, **kw),
+            links=(self.arm.base_name, *self.arm.link_names), max_lead=MAX_LEAD,
         )
         self._renderer = None
         self.obstacle = None

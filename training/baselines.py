@@ -13,10 +13,15 @@ would drive a real robot.
   force) along the estimated outward normal (backwards, away from the obstacle) through the
   damped pseudo-inverse of its Jacobian, then plan a detour to the goal around a ball tangent
   to the surface at every contact it has localized, and follow it; a new contact adds a ball
-  and starts over. The planner is RRT-Connect in joint space (best of a few runs, each
-  shortcut) with a compiled check of control points that cover each collision surface (their
-  covering radius added to the clearance); via points are passed at full speed, slowing only
-  near a ball. Planning takes milliseconds to about a second of CPU.
+  and starts over. Where a link's few joints leave exact ties spread over its surface, it
+  localizes τ̂ itself and adds a ball behind every tie that known free space allows
+  (``hedge``, on for the planar arm). The planner is RRT-Connect in joint space (best of a
+  few runs, each shortcut) with a compiled check of control points that cover each collision
+  surface (their covering radius added to the clearance); via points are passed at full
+  speed, slowing only near a ball. Planning takes milliseconds to about a second of CPU.
+  With ``track_reference`` (on for the planar arm) it steers the env's position reference,
+  replayed from its own commands, instead of the arm: a heavy arm lags its reference by up
+  to ``max_lead``, and steering the arm overshoots every via point by that much.
 - ``retreat_oracle``: the same on an env with ``localization="oracle"``.
 """
 
@@ -28,7 +33,8 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from touchloc.envs.recovery import RobotInfo, robot_model
+from touchloc.envs.freespace import free_configurations, plausible
+from touchloc.envs.recovery import TRAIL_MAX, TRAIL_STEP, RobotInfo, arm_geometry, robot_model
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
 
@@ -146,6 +152,10 @@ class Baseline:
     def act(self, obs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def sent(self, action: np.ndarray) -> None:
+        """Told the action the env executes for the last observation, when a wrapper changes
+        ours (stateless baselines ignore it)."""
+
 
 class Stop(Baseline):
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -187,12 +197,14 @@ class Reverse(Baseline):
 
 
 #: the planner's ball radius (m) and speeds (fraction of the speed limit) where not given
-PLANNER_DEFAULTS = {"radius": 0.12, "follow_speed": 0.9, "near_speed": 0.6}
+PLANNER_DEFAULTS = {"radius": 0.12, "follow_speed": 0.9, "near_speed": 0.6, "hedge": False,
+                    "track_reference": False}
 #: per robot, chosen on seeds 3000–3099 and 5000–5199 (not the evaluation's): the planar
 #: arm's detours are long, so it follows them at full speed, and its obstacles (up to 20 cm
 #: boxes, next to 1 m links) need a bigger ball
 PLANNER_TUNED: dict[str, dict[str, float]] = {
-    "planar": {"radius": 0.16, "follow_speed": 1.0, "near_speed": 0.8},
+    "planar": {"radius": 0.16, "follow_speed": 1.0, "near_speed": 0.8, "hedge": True,
+               "track_reference": True},
 }
 
 
@@ -206,7 +218,11 @@ class RetreatLocalized(Baseline):
     ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
     within ``slow_within`` m beyond a ball's margin; ``widen``: rad the RRT's sampling box
     extends beyond q and the goal, tried in turn (a planar arm must fold to pass its tip
-    around what it touched: more than 1 rad away).
+    around what it touched: more than 1 rad away). ``hedge``: localize τ̂ itself (the env's
+    localizer, :meth:`RobotInfo.make_localizer`) and add a ball behind every exact tie of the
+    estimate that known free space leaves (:func:`~touchloc.envs.freespace.plausible`; at
+    most ``max_hedge``, ``hedge_spacing`` m apart): a link with few joints leaves a family of
+    equally good contact points, and the detour must clear all of them.
     """
 
     def __init__(self, robot: RobotInfo, radius: float | None = None, margin: float = 0.03,
@@ -214,8 +230,20 @@ class RetreatLocalized(Baseline):
                  follow_speed: float | None = None, near_speed: float | None = None,
                  slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
                  max_points: int = 192, widen: tuple[float, ...] = (1.0, np.pi),
+                 hedge: bool | None = None, hedge_spacing: float = 0.08, max_hedge: int = 5,
+                 track_reference: bool | None = None,
                  seed: int = 0) -> None:
         tuned = {**PLANNER_DEFAULTS, **PLANNER_TUNED.get(robot.robot, {})}
+        self.hedge = bool(tuned["hedge"] if hedge is None else hedge)
+        self.track_reference = bool(tuned["track_reference"] if track_reference is None
+                                    else track_reference)
+        self.hedge_spacing = float(hedge_spacing)
+        self.max_hedge = int(max_hedge)
+        if self.hedge:
+            self.localizer = robot.make_localizer()
+            self.geometry = arm_geometry(robot.urdf, robot.links)
+            ch = self.localizer.model.chain
+            self._frame_of = {nm: ch.link_index(nm) for nm in self.geometry.links}
         self.radius = float(tuned["radius"] if radius is None else radius)
         self.widen = tuple(float(w) for w in widen)
         self.margin = float(margin)
@@ -255,6 +283,10 @@ class RetreatLocalized(Baseline):
         self.path: list[np.ndarray] = []
         self.contact: tuple[int, np.ndarray, np.ndarray, float] | None = None
         self.p_B: np.ndarray | None = None
+        self.alts: list[tuple[np.ndarray, np.ndarray]] = []  # other ties: (point, normal)
+        self.q_ref: np.ndarray | None = None
+        self._q_ref_before: np.ndarray | None = None
+        self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
         self.rng = np.random.default_rng(self.seed)
 
     # -- kinematics ------------------------------------------------------------------------
@@ -421,16 +453,72 @@ class RetreatLocalized(Baseline):
         X = forward_kinematics(self.chain, o["q"])[self.roots[body]]
         self.contact = (body, p_W, n_W, force)
         self.p_B = X[:3, :3].T @ (p_W - X[:3, 3])
+        if self.hedge:
+            self.alts = self._ties(o, p_W)
+
+    def _nominal_trail(self, q: np.ndarray) -> list[np.ndarray]:
+        """The free part of the nominal motion (the straight joint-space line from the start)
+        up to q, where the episode began: configurations TRAIL_STEP apart, short of q by
+        one such step (the last moments before a detection may already touch)."""
+        d = np.asarray(q, float) - self.q_start
+        k = int(np.abs(d).max() / TRAIL_STEP)
+        return [self.q_start + (i / max(k, 1)) * d for i in range(max(k, 1))]
+
+    def _ties(self, o: dict[str, np.ndarray], p_W: np.ndarray) -> list:
+        """(point, unit normal) of the estimate's other exact ties that known free space
+        leaves, ``hedge_spacing`` apart from each other and from ``p_W``."""
+        est = self.localizer.localize(o["q"], o["tau"], force=True)
+        Q = free_configurations(self.trail, o["goal"])
+        out: list[tuple[np.ndarray, np.ndarray]] = []
+        for h in plausible(est.hypotheses, self.geometry.halfspaces, self._frame_of,
+                           self.localizer.model.chain, Q):
+            p = np.asarray(h.point_world, float)
+            if all(np.linalg.norm(p - x) > self.hedge_spacing for x in [p_W, *(a for a, _ in out)]):
+                n = np.asarray(h.normal_world, float)
+                out.append((p, n / max(float(np.linalg.norm(n)), 1e-9)))
+        return out[: self.max_hedge]
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        q = np.asarray(obs, float)[self.robot.layout["q"]]
+        # the env's position reference, replayed from our own commands: it may lead the arm
+        # by up to max_lead, and aiming the arm (not it) at a target overshoots by that much
+        lead = self.robot.max_lead
+        self.q_ref = q.copy() if self.q_ref is None else np.clip(self.q_ref, q - lead, q + lead)
+        a = self._act(obs)
+        self._q_ref_before = self.q_ref
+        self.sent(a)
+        return a
+
+    def sent(self, action: np.ndarray) -> None:
+        """The action the env executes for the last observation (a residual policy adds to
+        ours): the replayed reference integrates it, clipped to the limits as the env does."""
+        if self._q_ref_before is None:
+            return  # no observation yet: nothing to integrate from
+        self.q_ref = np.clip(
+            self._q_ref_before + self.robot.control_dt * np.asarray(action, float)
+            * self.robot.max_speed,
+            np.where(self.robot.has_limits, self.robot.lower, -np.inf),
+            np.where(self.robot.has_limits, self.robot.upper, np.inf))
+
+    def _aim(self, q: np.ndarray) -> np.ndarray:
+        # where the arm is headed: the reference when tracking it, else the arm itself
+        return self.q_ref if self.track_reference else q
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
         o = self.parse(obs)
         q, goal = o["q"], o["goal"]
+        if self.hedge and not self.trail and self.q_start is not None:
+            self.trail = self._nominal_trail(q)
         if o["detected"][0]:
             if self.mode != "retreat":
                 self.mode = "retreat"
                 self.quiet = 0
                 self.contact = None
+                self.alts = []
             self._remember(o)
+        elif self.hedge and (not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP):
+            self.trail.append(q.astype(float))
+            del self.trail[:-TRAIL_MAX]
         if self.mode == "retreat":
             if self.contact is None:
                 return self.toward(q, q)  # no localization: nothing to retreat along
@@ -444,6 +532,8 @@ class RetreatLocalized(Baseline):
             # the retreat short of the distance)
             if self.quiet and (backed >= self.retreat_distance or self.quiet > 25):
                 self.balls.append((p0, n_W, self.radius))
+                self.balls.extend((p, n, self.radius) for p, n in self.alts)
+                self.alts = []
                 t0 = time.perf_counter()
                 self.path = self._plan(q, goal)
                 self.stats["plan_ms"] = round(1e3 * (time.perf_counter() - t0), 1)
@@ -470,14 +560,18 @@ class RetreatLocalized(Baseline):
             # via points are passed at full speed, except near what was touched (the ball
             # only approximates the obstacle); only the last one is braked for
             near = self.balls and not self._clear(q[None], 1.0, True, extra=self.slow_within)[0]
-            return self.toward(q, self.path[0],
+            return self.toward(self._aim(q), self.path[0],
                                speed=self.near_speed if near else self.follow_speed,
                                brake=len(self.path) == 1)
-        return self.toward(q, goal, speed=0.75)
+        return self.toward(self._aim(q), goal, speed=0.75)
 
 
 class RetreatOracle(RetreatLocalized):
     localization = "oracle"
+
+    def __init__(self, robot: RobotInfo, **kw: Any) -> None:
+        kw.setdefault("hedge", False)  # the true contact has no ties
+        super().__init__(robot, **kw)
 
 
 BASELINES: dict[str, type[Baseline]] = {

@@ -65,7 +65,9 @@ class Residual:
     def action(self, residual: np.ndarray) -> np.ndarray:
         """The env action (n,) in [-1, 1] for the policy's ``residual`` (n,)."""
         r = np.clip(np.asarray(residual, np.float32), -1.0, 1.0)
-        return np.clip(self.a_base + self.scale * r, -1.0, 1.0).astype(np.float32)
+        a = np.clip(self.a_base + self.scale * r, -1.0, 1.0).astype(np.float32)
+        self.base.sent(a)  # a base that replays the env's reference must integrate this
+        return a
 
     @staticmethod
     def extra_dims(action_dim: int) -> int:
