@@ -136,3 +136,67 @@ def test_plan_without_any_detour_is_empty(curved):
     b = a + 0.5
     rl.balls = [(np.zeros(3), np.array([0.0, 0.0, 1.0]), 10.0)]
     assert rl._plan(a, b) == []
+
+
+def _settle(track: bool, step: np.ndarray, n: int = 150) -> tuple[float, float]:
+    """Final and largest error (rad, max over joints, after the first 20 steps) of the planner
+    following a one-point path ``step`` rad (in magnitude) from the planar start, away from
+    the goal, with the obstacle removed."""
+    env = gym.make("touchloc/PlanarArmRecovery-v0", localization="oracle")
+    u = env.unwrapped
+    try:
+        obs, info = env.reset(seed=3, options={"start": "motion"})
+        u.sim.remove_body(u.obstacle.name)
+        u.obstacle = None
+        pol = make_baseline("retreat_localized", u.robot_info)
+        pol.track_reference = track
+        pol.reset(info)
+        # away from the goal: the way the arm backs off a contact
+        target = u.arm.q + np.sign(u.scenario.q_start - u.scenario.q_goal) * step
+        pol.mode, pol.path = "follow", [target]
+        err = []
+        for _ in range(n):
+            obs, *_ = env.step(pol.act(obs))
+            err.append(float(np.abs(u.arm.q - target).max()))
+        return err[-1], max(err[20:])
+    finally:
+        env.close()
+
+
+def test_steering_the_reference_settles_where_steering_the_arm_overshoots():
+    """The heavy planar arm lags its position reference by up to max_lead: aimed at a via
+    point by its own position it swings past and is still off after 3 s; aimed by the
+    replayed reference it settles within the goal tolerance."""
+    step = np.array([0.5, 0.5, 0.5])
+    final_t, _ = _settle(True, step)
+    final_a, worst_a = _settle(False, step)
+    assert final_t < 0.05
+    assert final_a > 0.05 and worst_a > 0.5
+
+
+def test_hedging_puts_a_ball_near_the_truth_when_the_estimate_is_far():
+    """Link 2 of the planar arm has 2 joints: a family of exact ties. Where the observed
+    estimate (the first ball) is over 30 cm from the true contact, one of the hedge balls
+    behind the other ties is within 12 cm of it in most episodes (here: 40 seeds)."""
+    env = gym.make("touchloc/PlanarArmRecovery-v0")
+    pol = make_baseline("retreat_localized", env.unwrapped.robot_info)
+    assert pol.hedge
+    far, near = 0, 0
+    try:
+        for seed in range(5000, 5040):
+            obs, info = env.reset(seed=seed)
+            pol.reset(info)
+            p_true, link = info["true_point"], info["true_link"]
+            done = False
+            while not (pol.balls or done):
+                obs, _, term, trunc, info = env.step(pol.act(obs))
+                done = term or trunc
+            if link != "link2" or not pol.balls:
+                continue
+            d = [float(np.linalg.norm(p - p_true)) for p, _, _ in pol.balls]
+            if d[0] > 0.3:
+                far += 1
+                near += min(d) < 0.12
+    finally:
+        env.close()
+    assert far >= 3 and near >= 2 * far / 3, (far, near)
