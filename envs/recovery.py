@@ -28,11 +28,14 @@ name                  size   meaning (units)
 ``confidence``        1      the localizer's link confidence in [0, 1]
 ====================  =====  ==============================================================
 
-The contact fields come from ``localization``: ``"estimate"`` — the Localizer on τ̂ at every
-control step while the detector fires; ``"oracle"`` — PyBullet's contacts while in contact;
-``"none"`` — always zero. They hold their last value after the contact ends: the obstacle is
-static, so where it was touched stays true. Values are clipped into the (finite) bounds of the
-observation space; a non-finite value raises ``RuntimeError`` instead of leaking a NaN.
+The contact fields come from ``localization``: ``"estimate"`` — the Localizer on τ̂ at every control
+step while the detector fires (of its hypotheses tied with the best, the first whose obstacle side
+is not where the arm has been with the detector quiet, nor at the goal:
+:mod:`touchloc.envs.freespace`; ``env.unwrapped.last_hypothesis``); ``"oracle"`` — PyBullet's
+contacts while in contact; ``"none"`` — always zero. They hold their last value after the contact
+ends: the obstacle is static, so where it was touched stays true. Values are clipped into the
+(finite) bounds of the observation space; a non-finite value raises ``RuntimeError`` instead of
+leaking a NaN.
 
 Action: ``Box(-1, 1, (n,))``, joint-velocity targets as a fraction of ``max_speed`` (rad/s, per
 joint, at most half the URDF velocity limit); integrated into a position reference that the
