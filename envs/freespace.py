@@ -27,61 +27,71 @@ TIE_BAND = 1.0
 INSIDE_TOL = 1e-3
 
 
-def hull_halfspaces(pieces) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Half-spaces ``N x <= d`` (N (k, 3), d (k,)) of each convex hull in ``pieces``
-    (trimesh meshes, link frame)."""
+def hull_halfspaces(pieces) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
+    """Per convex hull in ``pieces`` (trimesh meshes, link frame): its half-spaces
+    ``N x <= d`` (N (k, 3), d (k,)) and a bounding sphere (centre (3,), radius m)."""
     out = []
     for h in pieces:
+        V = np.asarray(h.vertices, float)
         N = np.asarray(h.face_normals, float)
-        d = np.einsum("ij,ij->i", N, np.asarray(h.vertices, float)[h.faces[:, 0]])
-        out.append((N, d))
+        d = np.einsum("ij,ij->i", N, V[h.faces[:, 0]])
+        c = 0.5 * (V.min(axis=0) + V.max(axis=0))
+        out.append((N, d, c, float(np.linalg.norm(V - c, axis=1).max())))
     return out
 
 
-def inside_arm(halfspaces: dict[str, list], frames: dict[str, int], chain, Q: np.ndarray,
-               points_W: np.ndarray, tol: float = INSIDE_TOL) -> np.ndarray:
+def link_poses(chain, frames: dict[str, int], q: np.ndarray) -> np.ndarray:
+    """Poses X_WL (L, 4, 4) at q (n,) of the links named by ``frames`` (link name → index in
+    ``chain``), in its order."""
+    X = forward_kinematics(chain, np.asarray(q, float))
+    return np.stack([X[i] for i in frames.values()])
+
+
+def inside_arm(halfspaces: dict[str, list], X: np.ndarray, points_W: np.ndarray,
+               tol: float = INSIDE_TOL) -> np.ndarray:
     """(P,) bool: is world point ``points_W[i]`` (P, 3) m inside the arm (any link's hull,
-    deeper than ``tol``) at any configuration of ``Q`` (C, n)? ``frames``: link name → its
-    index in ``chain`` (the frame the hulls are in)."""
+    deeper than ``tol``) in any of the configurations whose link poses X (C, L, 4, 4) are
+    given (links in the order of ``halfspaces``, as :func:`link_poses` makes them)?"""
     P = np.asarray(points_W, float).reshape(-1, 3)
+    X = np.asarray(X, float).reshape(-1, len(halfspaces), 4, 4)
     hit = np.zeros(len(P), bool)
-    for q in np.atleast_2d(Q):
-        X = forward_kinematics(chain, q)
-        for name, hulls in halfspaces.items():
-            T = X[frames[name]]
-            p_L = (P - T[:3, 3]) @ T[:3, :3]  # R^T (p - t), row-wise
-            for N, d in hulls:
-                hit |= (p_L @ N.T - d <= -tol).all(axis=1)
+    for k, hulls in enumerate(halfspaces.values()):
+        R, t = X[:, k, :3, :3], X[:, k, :3, 3]
+        p_L = np.einsum("cji,cpj->cpi", R, P[None, :, :] - t[:, None, :])  # R^T (p - t)
+        for N, d, c, r in hulls:
+            # only the (configuration, point) pairs inside the hull's bounding sphere
+            near = np.flatnonzero(((p_L - c) ** 2).sum(axis=2).ravel() <= r * r)
+            if len(near):
+                inside = ((p_L.reshape(-1, 3)[near] @ N.T - d) <= -tol).all(axis=1)
+                hit[near[inside] % len(P)] = True
     return hit
 
 
-def free_configurations(trail: list[np.ndarray], goal: np.ndarray | None) -> np.ndarray:
-    """(C, n) configurations known free: the ``trail`` the arm moved through while the
-    detector was quiet, and the ``goal``."""
-    Q = [np.asarray(q, float) for q in trail]
-    if goal is not None:
-        Q.append(np.asarray(goal, float))
-    return np.array(Q)
+def free_poses(trail: list[np.ndarray], goal: np.ndarray | None) -> np.ndarray:
+    """(C, L, 4, 4) link poses known free: those of the ``trail`` of configurations the arm
+    moved through while the detector was quiet (each (L, 4, 4)), and the ``goal``'s."""
+    X = list(trail) + ([goal] if goal is not None else [])
+    return np.array(X) if X else np.zeros((0, 0, 4, 4))
 
 
-def plausible(hyps: list, halfspaces: dict[str, list], frames: dict[str, int], chain,
-              Q_free: np.ndarray, band: float = TIE_BAND, depths=DEPTHS) -> list:
+def plausible(hyps: list, halfspaces: dict[str, list], X_free: np.ndarray,
+              band: float = TIE_BAND, depths=DEPTHS) -> list:
     """The hypotheses tied with the best (residual within ``band`` of it), in rank order,
-    whose obstacle side (``p + d n`` for each of ``depths``) is in no known free
-    configuration ``Q_free`` (C, n). Never empty: if every tie is ruled out (the free space
-    is only approximate), the best alone."""
+    whose obstacle side (``p + d n`` for each of ``depths``) is inside the arm in none of the
+    known free configurations (link poses X_free (C, L, 4, 4), :func:`free_poses`). Never
+    empty: if every tie is ruled out (the free space is only approximate), the best alone."""
     if not hyps:
         return []
     r0 = hyps[0].residual
     tied = [h for h in hyps if h.residual <= r0 + band]
-    if len(Q_free) == 0:
+    if len(X_free) == 0:
         return tied
     pts = []
     for h in tied:
         n = np.asarray(h.normal_world, float)
         n = n / max(float(np.linalg.norm(n)), 1e-12)
         pts.extend(np.asarray(h.point_world, float) + d * n for d in depths)
-    blocked = inside_arm(halfspaces, frames, chain, Q_free, np.array(pts))
+    blocked = inside_arm(halfspaces, X_free, np.array(pts))
     blocked = blocked.reshape(len(tied), len(depths)).any(axis=1)
     keep = [h for h, b in zip(tied, blocked) if not b]
     return keep or tied[:1]

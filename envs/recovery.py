@@ -66,7 +66,7 @@ from gymnasium import spaces
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
-from touchloc.envs.freespace import free_configurations, plausible
+from touchloc.envs.freespace import free_poses, link_poses, plausible
 from touchloc.envs.observer import MomentumObserver, TorqueSensor
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
@@ -375,6 +375,8 @@ class RecoveryEnv(gym.Env):
         self.last_estimate = None
         self.last_hypothesis = None  # the hypothesis of last_estimate shown in the observation
         self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
+        self._trail_X: list[np.ndarray] = []  # their link poses (freespace.link_poses)
+        self._goal_X = link_poses(self.model.chain, self._frame_of, scen.q_goal)
         # sensor tare at rest at the start (the robot does this before moving)
         self.arm.hold(scen.q_start)
         for _ in range(self.sensor.spec.tare_steps):
@@ -482,7 +484,8 @@ class RecoveryEnv(gym.Env):
             q = self.arm._state()[0]
             if not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP:
                 self.trail.append(q.copy())
-                del self.trail[:-TRAIL_MAX]
+                self._trail_X.append(link_poses(self.model.chain, self._frame_of, q))
+                del self.trail[:-TRAIL_MAX], self._trail_X[:-TRAIL_MAX]
         if self.detected and self.t_first_detect is None:
             self.t_first_detect = self.sim.time
             self._n_detect = self.sim.n_steps
@@ -544,9 +547,8 @@ class RecoveryEnv(gym.Env):
             if est.best is not None:
                 # of the exact ties, the first whose obstacle side is not where the arm has
                 # been without touching anything (nor at the goal)
-                Q = free_configurations(self.trail, self.scenario.q_goal)
-                b = plausible(est.hypotheses, self.geometry.halfspaces, self._frame_of,
-                              self.model.chain, Q)[0]
+                X = free_poses(self._trail_X, self._goal_X)
+                b = plausible(est.hypotheses, self.geometry.halfspaces, X)[0]
                 self.last_estimate = est
                 self.last_hypothesis = b
                 self._set_contact(b.link, b.point_world, b.normal_world,

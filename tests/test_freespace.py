@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import trimesh
 
-from touchloc.envs.freespace import DEPTHS, free_configurations, inside_arm, plausible
+from touchloc.envs.freespace import DEPTHS, free_poses, inside_arm, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics
 
 PLANAR = "touchloc/PlanarArmRecovery-v0"
@@ -48,14 +48,17 @@ def test_inside_arm_matches_trimesh_contains():
         truth = np.zeros(len(P), bool)
         for h in hulls:
             truth |= trimesh.Trimesh(h.vertices, h.faces).contains(P)
-        got = inside_arm(G.halfspaces, u._frame_of, chain, q[None], P, tol=0.0)
+        X_q = link_poses(chain, u._frame_of, q)
+        got = inside_arm(G.halfspaces, X_q[None], P, tol=0.0)
         # ray casting is fragile exactly on faces: allow a few points within 1 mm of one
         near = np.min([np.abs(trimesh.proximity.signed_distance(h, P)) for h in hulls], axis=0)
         wrong = (got != truth) & (near > 1e-3)
         assert truth.sum() > 100 and not wrong.any()
-        # a free configuration list: any configuration that holds the point counts
-        far = np.array([[100.0, 0.0, 0.0]])
-        assert not inside_arm(G.halfspaces, u._frame_of, chain, np.stack([q, q]), far)[0]
+        # several configurations: a point inside the arm in any one of them counts
+        other = link_poses(chain, u._frame_of, q + 1.0)
+        both = inside_arm(G.halfspaces, np.stack([other, X_q]), P, tol=0.0)
+        assert (both >= got).all() and not inside_arm(G.halfspaces, other[None],
+                                                      np.array([[100.0, 0, 0]]))[0]
     finally:
         env.close()
 
@@ -72,14 +75,14 @@ def test_plausible_drops_ties_inside_the_free_arm_and_keeps_the_best_otherwise()
         inside = Hyp(c_W[:3] - 0.01 * n, n, 0.0)  # its obstacle side is in the arm at q
         outside = Hyp(np.array([50.0, 0.0, 0.0]), n, 0.5)
         worse = Hyp(np.array([60.0, 0.0, 0.0]), n, 5.0)  # not tied
-        Q = free_configurations([q], None)
-        kept = plausible([inside, outside, worse], G.halfspaces, u._frame_of, chain, Q)
+        X = free_poses([link_poses(chain, u._frame_of, q)], None)
+        kept = plausible([inside, outside, worse], G.halfspaces, X)
         assert kept == [outside]
         # nothing known free: the ties as ranked
-        assert plausible([inside, outside, worse], G.halfspaces, u._frame_of, chain,
-                         free_configurations([], None)) == [inside, outside]
+        assert plausible([inside, outside, worse], G.halfspaces,
+                         free_poses([], None)) == [inside, outside]
         # every tie ruled out: the best alone, never nothing
-        assert plausible([inside], G.halfspaces, u._frame_of, chain, Q) == [inside]
+        assert plausible([inside], G.halfspaces, X) == [inside]
     finally:
         env.close()
 
@@ -95,16 +98,16 @@ def test_true_contact_side_is_never_in_the_free_trail():
             tc = u.true_contact
             if not tc or not info["in_contact"]:
                 continue
-            Q = free_configurations(u.trail, u.scenario.q_goal)
-            assert len(Q) > 5
+            X = free_poses(u._trail_X, u._goal_X)
+            assert len(X) == len(u.trail) + 1 > 5
             n = np.asarray(tc["n_W"], float)
             P = np.array([tc["p_W"] + d * n for d in DEPTHS])
-            assert not inside_arm(u.geometry.halfspaces, u._frame_of, u.model.chain, Q, P).any()
+            assert not inside_arm(u.geometry.halfspaces, X, P).any()
             # and the observation shows a hypothesis that passes the same test
             h = u.last_hypothesis
             hn = h.normal_world / np.linalg.norm(h.normal_world)
             Ph = np.array([h.point_world + d * hn for d in DEPTHS])
-            blocked = inside_arm(u.geometry.halfspaces, u._frame_of, u.model.chain, Q, Ph)
+            blocked = inside_arm(u.geometry.halfspaces, X, Ph)
             ties = [x for x in u.last_estimate.hypotheses
                     if x.residual <= u.last_estimate.hypotheses[0].residual + 1.0]
             assert not blocked.any() or len(ties) == 1 or h is ties[0]

@@ -33,7 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from touchloc.envs.freespace import free_configurations, plausible
+from touchloc.envs.freespace import free_poses, link_poses, plausible
 from touchloc.envs.recovery import TRAIL_MAX, TRAIL_STEP, RobotInfo, arm_geometry, robot_model
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
@@ -287,6 +287,7 @@ class RetreatLocalized(Baseline):
         self.q_ref: np.ndarray | None = None
         self._q_ref_before: np.ndarray | None = None
         self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
+        self._pose_cache: dict[bytes, np.ndarray] = {}
         self.rng = np.random.default_rng(self.seed)
 
     # -- kinematics ------------------------------------------------------------------------
@@ -456,6 +457,15 @@ class RetreatLocalized(Baseline):
         if self.hedge:
             self.alts = self._ties(o, p_W)
 
+    def _poses(self, q: np.ndarray) -> np.ndarray:
+        # link poses of a configuration, cached: trail entries are asked for again and again
+        key = np.asarray(q, float).tobytes()
+        X = self._pose_cache.get(key)
+        if X is None:
+            X = self._pose_cache[key] = link_poses(self.localizer.model.chain,
+                                                   self._frame_of, q)
+        return X
+
     def _nominal_trail(self, q: np.ndarray) -> list[np.ndarray]:
         """The free part of the nominal motion (the straight joint-space line from the start)
         up to q, where the episode began: configurations TRAIL_STEP apart, short of q by
@@ -468,10 +478,9 @@ class RetreatLocalized(Baseline):
         """(point, unit normal) of the estimate's other exact ties that known free space
         leaves, ``hedge_spacing`` apart from each other and from ``p_W``."""
         est = self.localizer.localize(o["q"], o["tau"], force=True)
-        Q = free_configurations(self.trail, o["goal"])
+        X = free_poses([self._poses(q) for q in self.trail], self._poses(o["goal"]))
         out: list[tuple[np.ndarray, np.ndarray]] = []
-        for h in plausible(est.hypotheses, self.geometry.halfspaces, self._frame_of,
-                           self.localizer.model.chain, Q):
+        for h in plausible(est.hypotheses, self.geometry.halfspaces, X):
             p = np.asarray(h.point_world, float)
             if all(np.linalg.norm(p - x) > self.hedge_spacing for x in [p_W, *(a for a, _ in out)]):
                 n = np.asarray(h.normal_world, float)
