@@ -156,6 +156,7 @@ class RobotInfo:
     #: ``Localizer`` keywords (friction, noise_std, false_alarm_rate), to run it again
     localizer: dict[str, Any] = field(default_factory=dict)
     max_lead: float = 0.2  # rad the position reference may lead the arm (MAX_LEAD)
+    sensing: str = "estimate"  # what the contact fields of the observation hold (localization)
     links: tuple[str, ...] = ()  # the base and the links, as ``arm_geometry`` takes them
 
     def make_localizer(self) -> Localizer:
@@ -283,6 +284,7 @@ class RecoveryEnv(gym.Env):
                            edges=self.config.planar, friction=friction,
                            noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM, **kw),
             links=(self.arm.base_name, *self.arm.link_names), max_lead=MAX_LEAD,
+            sensing=localization,
         )
         self._renderer = None
         self.obstacle = None

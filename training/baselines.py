@@ -218,7 +218,8 @@ class RetreatLocalized(Baseline):
     ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
     within ``slow_within`` m beyond a ball's margin; ``widen``: rad the RRT's sampling box
     extends beyond q and the goal, tried in turn (a planar arm must fold to pass its tip
-    around what it touched: more than 1 rad away). ``hedge``: localize τ̂ itself (the env's
+    around what it touched: more than 1 rad away). ``hedge`` (only where the observation
+    holds the estimate, ``robot.sensing``): localize τ̂ itself (the env's
     localizer, :meth:`RobotInfo.make_localizer`) and add a ball behind every exact tie of the
     estimate that known free space leaves (:func:`~touchloc.envs.freespace.plausible`; at
     most ``max_hedge``, ``hedge_spacing`` m apart): a link with few joints leaves a family of
@@ -234,7 +235,9 @@ class RetreatLocalized(Baseline):
                  track_reference: bool | None = None,
                  seed: int = 0) -> None:
         tuned = {**PLANNER_DEFAULTS, **PLANNER_TUNED.get(robot.robot, {})}
-        self.hedge = bool(tuned["hedge"] if hedge is None else hedge)
+        # ties are the estimate's: with the true contact (or none) observed, nothing to hedge
+        self.hedge = bool(tuned["hedge"] if hedge is None else hedge) and \
+            robot.sensing == "estimate"
         self.track_reference = bool(tuned["track_reference"] if track_reference is None
                                     else track_reference)
         self.hedge_spacing = float(hedge_spacing)
@@ -577,10 +580,6 @@ class RetreatLocalized(Baseline):
 
 class RetreatOracle(RetreatLocalized):
     localization = "oracle"
-
-    def __init__(self, robot: RobotInfo, **kw: Any) -> None:
-        kw.setdefault("hedge", False)  # the true contact has no ties
-        super().__init__(robot, **kw)
 
 
 BASELINES: dict[str, type[Baseline]] = {
