@@ -290,7 +290,7 @@ class RetreatLocalized(Baseline):
         self.q_ref: np.ndarray | None = None
         self._q_ref_before: np.ndarray | None = None
         self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
-        self._pose_cache: dict[bytes, np.ndarray] = {}
+        self._trail_X: list[np.ndarray] = []  # their link poses
         self.rng = np.random.default_rng(self.seed)
 
     # -- kinematics ------------------------------------------------------------------------
@@ -461,13 +461,13 @@ class RetreatLocalized(Baseline):
             self.alts = self._ties(o, p_W)
 
     def _poses(self, q: np.ndarray) -> np.ndarray:
-        # link poses of a configuration, cached: trail entries are asked for again and again
-        key = np.asarray(q, float).tobytes()
-        X = self._pose_cache.get(key)
-        if X is None:
-            X = self._pose_cache[key] = link_poses(self.localizer.model.chain,
-                                                   self._frame_of, q)
-        return X
+        return link_poses(self.localizer.model.chain, self._frame_of, q)
+
+    def _extend_trail(self, Q: list[np.ndarray]) -> None:
+        # each configuration's link poses once, when it joins the trail (as the env does)
+        self.trail.extend(Q)
+        self._trail_X.extend(self._poses(q) for q in Q)
+        del self.trail[:-TRAIL_MAX], self._trail_X[:-TRAIL_MAX]
 
     def _nominal_trail(self, q: np.ndarray) -> list[np.ndarray]:
         """The free part of the nominal motion (the straight joint-space line from the start)
@@ -481,7 +481,7 @@ class RetreatLocalized(Baseline):
         """(point, unit normal) of the estimate's other exact ties that known free space
         leaves, ``hedge_spacing`` apart from each other and from ``p_W``."""
         est = self.localizer.localize(o["q"], o["tau"], force=True)
-        X = free_poses([self._poses(q) for q in self.trail], self._poses(o["goal"]))
+        X = free_poses(self._trail_X, self._poses(o["goal"]))
         out: list[tuple[np.ndarray, np.ndarray]] = []
         for h in plausible(est.hypotheses, self.geometry.halfspaces, X):
             p = np.asarray(h.point_world, float)
@@ -520,7 +520,7 @@ class RetreatLocalized(Baseline):
         o = self.parse(obs)
         q, goal = o["q"], o["goal"]
         if self.hedge and not self.trail and self.q_start is not None:
-            self.trail = self._nominal_trail(q)
+            self._extend_trail(self._nominal_trail(q))
         if o["detected"][0]:
             if self.mode != "retreat":
                 self.mode = "retreat"
@@ -529,8 +529,7 @@ class RetreatLocalized(Baseline):
                 self.alts = []
             self._remember(o)
         elif self.hedge and (not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP):
-            self.trail.append(q.astype(float))
-            del self.trail[:-TRAIL_MAX]
+            self._extend_trail([q.astype(float)])
         if self.mode == "retreat":
             if self.contact is None:
                 return self.toward(q, q)  # no localization: nothing to retreat along
