@@ -25,6 +25,8 @@ DEPTHS = (0.01, 0.03)
 TIE_BAND = 1.0
 #: a point counts as inside a hull only this far (m) behind every face of it
 INSIDE_TOL = 1e-3
+TRAIL_STEP = 0.02  # rad (max over joints) between kept configurations of a free trail
+TRAIL_MAX = 256  # configurations of a trail kept (the latest)
 
 
 def hull_halfspaces(pieces) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
@@ -65,6 +67,18 @@ def inside_arm(halfspaces: dict[str, list], X: np.ndarray, points_W: np.ndarray,
                 inside = ((p_L.reshape(-1, 3)[near] @ N.T - d) <= -tol).all(axis=1)
                 hit[near[inside] % len(P)] = True
     return hit
+
+
+def extend_trail(trail: list[np.ndarray], trail_X: list[np.ndarray], chain,
+                 frames: dict[str, int], Q, step: float = TRAIL_STEP) -> None:
+    """Append to ``trail`` the configurations of ``Q`` (k, n) that are more than ``step`` rad
+    (max over joints) from the last one kept, and their link poses to ``trail_X``, once
+    each; keep the latest TRAIL_MAX."""
+    for q in np.atleast_2d(np.asarray(Q, float)):
+        if not trail or np.abs(q - trail[-1]).max() > step:
+            trail.append(q.copy())
+            trail_X.append(link_poses(chain, frames, q))
+    del trail[:-TRAIL_MAX], trail_X[:-TRAIL_MAX]
 
 
 def free_poses(trail: list[np.ndarray], goal: np.ndarray | None) -> np.ndarray:

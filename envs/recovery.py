@@ -66,7 +66,7 @@ from gymnasium import spaces
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
-from touchloc.envs.freespace import free_poses, link_poses, plausible
+from touchloc.envs.freespace import extend_trail, free_poses, link_poses, plausible
 from touchloc.envs.observer import MomentumObserver, TorqueSensor
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
@@ -92,8 +92,6 @@ FALSE_ALARM = 1e-6  # per test, detector and localizer
 LOCALIZATION = ("estimate", "oracle", "none")
 START_MODES = ("detection", "motion")
 MAX_NOMINAL_RETRIES = 20
-TRAIL_STEP = 0.02  # rad (max over joints) between kept configurations of the free trail
-TRAIL_MAX = 256  # configurations of the trail kept (the latest)
 
 _MODELS: dict[tuple[str, str], RobotModel] = {}
 _GEOMETRY: dict[tuple, ArmGeometry] = {}
@@ -126,6 +124,15 @@ def robot_model(urdf: Path, surface: str, in_plane: bool = False,
             model = with_edge_faces(model)
         _MODELS[key] = model
     return _MODELS[key]
+
+
+def make_localizer(urdf: Path, settings: dict[str, Any]) -> Localizer:
+    """A Localizer from ``settings``: ``robot_model`` options (surface, in_plane, edges) and
+    ``Localizer`` keywords (the rest)."""
+    kw = dict(settings)
+    model = robot_model(urdf, kw.pop("surface", "collision"), in_plane=kw.pop("in_plane", False),
+                        edges=kw.pop("edges", False))
+    return Localizer(model, **kw)
 
 
 def arm_geometry(urdf: Path, links: list[str] | tuple[str, ...]) -> ArmGeometry:
@@ -161,10 +168,7 @@ class RobotInfo:
 
     def make_localizer(self) -> Localizer:
         """A Localizer like the env's (same model, friction, noise and false-alarm rate)."""
-        kw = dict(self.localizer)
-        model = robot_model(self.urdf, kw.pop("surface", "collision"),
-                            in_plane=kw.pop("in_plane", False), edges=kw.pop("edges", False))
-        return Localizer(model, **kw)
+        return make_localizer(self.urdf, self.localizer)
 
 
 class RecoveryEnv(gym.Env):
@@ -217,14 +221,15 @@ class RecoveryEnv(gym.Env):
         self.arm = Arm(self.sim, robot, record_link_frames=False)
         self.sensor = TorqueSensor(self.arm.dof, sensor, dt=self.sim.timestep)
         self.observer = MomentumObserver(self.arm)
+        # the localizer's settings, once: RobotInfo hands them to controllers that localize
+        self._localizer_kw = dict(surface=surface, in_plane=self.config.planar,
+                                  edges=self.config.planar, friction=friction,
+                                  noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM,
+                                  **({} if strategy is None else {"strategy": strategy}))
         self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar,
                                  edges=self.config.planar)
-        kw = {} if strategy is None else {"strategy": strategy}
-        self.localizer = (
-            Localizer(self.model, friction=friction, noise_std=self.sensor.noise_std,
-                      false_alarm_rate=FALSE_ALARM, **kw)
-            if localization == "estimate" else None
-        )
+        self.localizer = (make_localizer(self.arm.urdf, self._localizer_kw)
+                          if localization == "estimate" else None)
         if self.localizer is not None:
             self._warm_up()
         chain = self.model.chain
@@ -280,9 +285,7 @@ class RecoveryEnv(gym.Env):
             upper=self.arm.upper.copy(), has_limits=self.arm.has_limits.copy(),
             max_speed=self.max_speed.copy(), control_dt=CONTROL_DT, goal_tol=GOAL_TOL,
             layout=dict(self.layout), bodies=self.bodies,
-            localizer=dict(surface=surface, in_plane=self.config.planar,
-                           edges=self.config.planar, friction=friction,
-                           noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM, **kw),
+            localizer=dict(self._localizer_kw),
             links=(self.arm.base_name, *self.arm.link_names), max_lead=MAX_LEAD,
             sensing=localization,
         )
@@ -483,11 +486,8 @@ class RecoveryEnv(gym.Env):
         self.statistic = float(w @ w)
         self.detected = self.statistic > self._threshold
         if not self.detected:
-            q = self.arm._state()[0]
-            if not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP:
-                self.trail.append(q.copy())
-                self._trail_X.append(link_poses(self.model.chain, self._frame_of, q))
-                del self.trail[:-TRAIL_MAX], self._trail_X[:-TRAIL_MAX]
+            extend_trail(self.trail, self._trail_X, self.model.chain, self._frame_of,
+                         self.arm._state()[0])
         if self.detected and self.t_first_detect is None:
             self.t_first_detect = self.sim.time
             self._n_detect = self.sim.n_steps

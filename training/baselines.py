@@ -33,8 +33,8 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from touchloc.envs.freespace import free_poses, link_poses, plausible
-from touchloc.envs.recovery import TRAIL_MAX, TRAIL_STEP, RobotInfo, arm_geometry, robot_model
+from touchloc.envs.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
+from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
 
@@ -460,15 +460,6 @@ class RetreatLocalized(Baseline):
         if self.hedge:
             self.alts = self._ties(o, p_W)
 
-    def _poses(self, q: np.ndarray) -> np.ndarray:
-        return link_poses(self.localizer.model.chain, self._frame_of, q)
-
-    def _extend_trail(self, Q: list[np.ndarray]) -> None:
-        # each configuration's link poses once, when it joins the trail (as the env does)
-        self.trail.extend(Q)
-        self._trail_X.extend(self._poses(q) for q in Q)
-        del self.trail[:-TRAIL_MAX], self._trail_X[:-TRAIL_MAX]
-
     def _nominal_trail(self, q: np.ndarray) -> list[np.ndarray]:
         """The free part of the nominal motion (the straight joint-space line from the start)
         up to q, where the episode began: configurations TRAIL_STEP apart, short of q by
@@ -481,7 +472,8 @@ class RetreatLocalized(Baseline):
         """(point, unit normal) of the estimate's other exact ties that known free space
         leaves, ``hedge_spacing`` apart from each other and from ``p_W``."""
         est = self.localizer.localize(o["q"], o["tau"], force=True)
-        X = free_poses(self._trail_X, self._poses(o["goal"]))
+        X = free_poses(self._trail_X,
+                       link_poses(self.localizer.model.chain, self._frame_of, o["goal"]))
         out: list[tuple[np.ndarray, np.ndarray]] = []
         for h in plausible(est.hypotheses, self.geometry.halfspaces, X):
             p = np.asarray(h.point_world, float)
@@ -520,7 +512,8 @@ class RetreatLocalized(Baseline):
         o = self.parse(obs)
         q, goal = o["q"], o["goal"]
         if self.hedge and not self.trail and self.q_start is not None:
-            self._extend_trail(self._nominal_trail(q))
+            extend_trail(self.trail, self._trail_X, self.localizer.model.chain,
+                         self._frame_of, self._nominal_trail(q), step=0.0)
         if o["detected"][0]:
             if self.mode != "retreat":
                 self.mode = "retreat"
@@ -528,8 +521,9 @@ class RetreatLocalized(Baseline):
                 self.contact = None
                 self.alts = []
             self._remember(o)
-        elif self.hedge and (not self.trail or np.abs(q - self.trail[-1]).max() > TRAIL_STEP):
-            self._extend_trail([q.astype(float)])
+        elif self.hedge:
+            extend_trail(self.trail, self._trail_X, self.localizer.model.chain,
+                         self._frame_of, q)
         if self.mode == "retreat":
             if self.contact is None:
                 return self.toward(q, q)  # no localization: nothing to retreat along
