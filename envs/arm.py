@@ -26,7 +26,7 @@ def resolve_urdf(robot: str | Path) -> Path:
     from touchloc import meshes
 
     if isinstance(robot, str) and robot in meshes.ROBOTS:
-        return meshes.urdf_path(robot)
+        return meshes.load_robot(robot).urdf
     path = Path(robot).expanduser()
     if not path.is_file():
         raise FileNotFoundError(

@@ -9,6 +9,7 @@ contact points on the arm (force-weighted mean) and the link they lie on.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +37,7 @@ class PressResult:
 
 
 def press_trial(
-    robot: str,
+    robot: str | Path,
     link: str,
     localizer,
     rng: np.random.Generator,
@@ -122,9 +123,11 @@ def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--robot", default="curved", help="shipped robot name or URDF path")
-    p.add_argument("--links", nargs="+", default=["link5", "link6", "link7"],
-                   help="links to drive into obstacles")
+    p.add_argument("--robot", default="curved",
+                   help="shipped robot name, robot.yaml or URDF path (default curved)")
+    p.add_argument("--links", nargs="+", default=None,
+                   help="links to drive into obstacles (default: the robot.yaml's "
+                        "bench.e2e_links)")
     p.add_argument("--trials", type=int, default=20, help="trials per link")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--preset", default="panda", help="sensor preset: ideal | panda")
@@ -141,8 +144,16 @@ def run(args) -> int:
     from touchloc.envs.arm import resolve_urdf
     from touchloc.envs.observer import sensor_spec
     from touchloc.localize import Localizer, RobotModel
+    from touchloc.meshes import ROBOTS, load_robot
 
-    model = RobotModel.from_urdf(resolve_urdf(args.robot), surface=args.surface)
+    if args.robot in ROBOTS or args.robot.endswith((".yaml", ".yml")):
+        spec = load_robot(args.robot)
+        urdf, args.links = spec.urdf, args.links or list(spec.bench.e2e_links)
+    else:
+        urdf = resolve_urdf(args.robot)
+    if not args.links:
+        raise ValueError(f"--links is needed for a URDF without a robot.yaml ({args.robot})")
+    model = RobotModel.from_urdf(urdf, surface=args.surface)
     kw = {"strategy": args.strategy} if args.strategy else {}
     loc = Localizer(model, friction=0.5, noise_std=sensor_spec(args.preset).noise_std, **kw)
     rng = np.random.default_rng(args.seed)
@@ -151,7 +162,7 @@ def run(args) -> int:
     results = []
     for link in tqdm(args.links, desc="links", leave=False):
         for _ in tqdm(range(args.trials), desc=link, leave=False):
-            results.append(press_trial(args.robot, link, loc, rng, preset=args.preset))
+            results.append(press_trial(urdf, link, loc, rng, preset=args.preset))
     table = summarize(results)
     print(f"\n {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'within 2 cm %':>13s}"
           f" {'median err mm':>13s} {'detected %':>10s} {'in region %':>11s}")

@@ -15,8 +15,9 @@ matrix and inverse dynamics (two calls per step).
 
 ``ExactEstimator`` returns ``Σ Jᵀ f`` from the simulator's contacts, for oracle experiments.
 ``TorqueSensor`` adds white noise, a per-episode bias (tared at episode start), first-order
-lag and quantization; ``PRESETS`` holds ``ideal`` and ``panda``, each with the ``noise_std`` the
-detector and localizer should assume (see ``SensorSpec.noise_std``).
+lag and quantization; ``PRESETS`` holds the presets of ``touchloc/meshes/sensors.yaml``
+(``ideal``, ``panda``), each with the ``noise_std`` the detector and localizer should assume
+(see ``SensorSpec.noise_std``).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import numpy as np
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contact_torque, contacts
+from touchloc.meshes import mesh_root, sensor_presets
 
 DEFAULT_GAIN = 100.0  # 1/s: 10 ms time constant, settles (e^-5) in 50 ms
 
@@ -129,11 +131,18 @@ class SensorSpec:
         return max(self.noise_floor, self.margin * self.reading_rms)
 
 
-PRESETS: dict[str, SensorSpec] = {
-    "ideal": SensorSpec(),
-    # Franka Panda: ~0.005 N·m RMS joint-torque noise, ~0.15 N·m accuracy (bias), 1 kHz.
-    "panda": SensorSpec(noise_rms=0.005, bias_std=0.15, lag=0.001, quantum=1e-3, tare_steps=100),
-}
+def _presets() -> dict[str, SensorSpec]:
+    out = {}
+    for name, kw in sensor_presets().items():
+        try:
+            out[name] = SensorSpec(**kw)
+        except TypeError as e:
+            raise ValueError(f"{mesh_root() / 'sensors.yaml'}: preset {name!r}: {e}") from None
+    return out
+
+
+#: the presets of ``touchloc/meshes/sensors.yaml`` (where each value comes from is noted there)
+PRESETS: dict[str, SensorSpec] = _presets()
 
 
 def sensor_spec(preset: str | SensorSpec) -> SensorSpec:

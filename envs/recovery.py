@@ -6,7 +6,7 @@ that samples the scenario, and :class:`RecoveryEnv` tying them to the Gymnasium 
 
 Timing: physics at 1 kHz; one ``step`` is one control period of ``CONTROL_DT`` = 20 ms (50 Hz,
 20 substeps). Sensing: every substep the momentum observer estimates τ_d, a joint-torque
-sensor model (preset ``sensor``, default ``panda``) turns it into τ̂, and the chi-square
+sensor model (preset ``sensor``, default the robot.yaml's) turns it into τ̂, and the chi-square
 detector tests τ̂ against the sensor's ``noise_std``.
 
 Observation (float32, ``n`` joints, ``K`` localizable bodies of the localizer's model; slices
@@ -49,13 +49,17 @@ observation is the moment of detection. ``options={"start": "motion"}`` returns 
 instead and the agent drives from there. Success: out of contact, every joint within
 ``GOAL_TOL`` of the goal, no damage. Terminated on success or damage: contact force (the
 contact impulse over the control step / 20 ms) above the robot's ``force_limit``, or a joint
-at its position limit. Truncated by the registered ``max_episode_steps``.
+at its position limit. Truncated by the registered ``max_episode_steps`` (the robot.yaml's
+``task.max_episode_steps``; :func:`make_recovery` applies it for ``touchloc/Recovery-v0``).
+
+Per-robot values (task, controller, sensor preset, localizer options, camera) come from the
+robot's ``robot.yaml`` (:func:`touchloc.meshes.load_robot`; ``env.unwrapped.robot_spec``).
 Reward terms and weights: :mod:`touchloc.envs.reward`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +67,7 @@ import fcl
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
@@ -71,17 +76,12 @@ from touchloc.envs.observer import MomentumObserver, TorqueSensor
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
 from touchloc.envs.sim import Simulator
-from touchloc.envs.task import (
-    CONFIGS,
-    ArmGeometry,
-    RecoveryTask,
-    Scenario,
-    support_radius,
-)
+from touchloc.envs.task import ArmGeometry, RecoveryTask, Scenario, support_radius
 from touchloc.localize import Localizer, RobotModel
 from touchloc.localize.detect import threshold
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.model import with_edge_faces
+from touchloc.meshes import load_robot
 
 CONTROL_DT = 0.02  # s per env step (50 Hz)
 GOAL_TOL = 0.05  # rad, every joint
@@ -165,6 +165,8 @@ class RobotInfo:
     max_lead: float = 0.2  # rad the position reference may lead the arm (MAX_LEAD)
     sensing: str = "estimate"  # what the contact fields of the observation hold (localization)
     links: tuple[str, ...] = ()  # the base and the links, as ``arm_geometry`` takes them
+    #: the robot.yaml's ``planner`` section (retreat_localized's tuning)
+    planner: dict[str, Any] = field(default_factory=dict)
 
     def make_localizer(self) -> Localizer:
         """A Localizer like the env's (same model, friction, noise and false-alarm rate)."""
@@ -174,25 +176,27 @@ class RobotInfo:
 class RecoveryEnv(gym.Env):
     """Recover from an unmodeled collision (see the module docstring for every detail).
 
-    Args: ``robot`` 'planar' | 'curved' | 'panda'; ``localization`` 'estimate' | 'oracle' |
-    'none'; ``sensor`` a torque-sensor preset; ``surface`` which meshes the localizer searches
-    ('collision': what PyBullet collides with); ``friction`` the localizer's μ; ``render_mode``
-    'rgb_array' | 'human'; ``reward_weights`` a :class:`RewardWeights`; ``obstacle_size``
-    (min, max) m of every obstacle dimension; ``strategy`` passed to the Localizer when given.
+    Args: ``robot`` a shipped robot ('planar' | 'curved' | 'panda') or the path of a
+    ``robot.yaml`` (:func:`touchloc.meshes.load_robot`), whose values the next four default
+    to; ``localization`` 'estimate' | 'oracle' | 'none'; ``sensor`` a torque-sensor preset;
+    ``surface`` which meshes the localizer searches ('collision': what PyBullet collides
+    with); ``friction`` the localizer's μ; ``obstacle_size`` (min, max) m of every obstacle
+    dimension; ``render_mode`` 'rgb_array' | 'human'; ``reward_weights`` a
+    :class:`RewardWeights`; ``strategy`` passed to the Localizer when given.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": int(round(1 / CONTROL_DT))}
 
     def __init__(
         self,
-        robot: str = "panda",
+        robot: str | Path = "panda",
         localization: str = "estimate",
-        sensor: str = "panda",
-        surface: str = "collision",
-        friction: float = 0.5,
+        sensor: str | None = None,
+        surface: str | None = None,
+        friction: float | None = None,
         render_mode: str | None = None,
         reward_weights: RewardWeights | None = None,
-        obstacle_size: tuple[float, float] = (0.04, 0.20),
+        obstacle_size: tuple[float, float] | None = None,
         strategy: str | None = None,
         width: int = 480,
         height: int = 360,
@@ -202,8 +206,7 @@ class RecoveryEnv(gym.Env):
             friction=friction, render_mode=render_mode, reward_weights=reward_weights,
             obstacle_size=obstacle_size, strategy=strategy, width=width, height=height,
         )
-        if robot not in CONFIGS:
-            raise ValueError(f"unknown robot {robot!r}; robots are {sorted(CONFIGS)}")
+        rs = self.robot_spec = load_robot(robot)
         if localization not in LOCALIZATION:
             raise ValueError(f"localization must be one of {LOCALIZATION}, got {localization!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -211,23 +214,25 @@ class RecoveryEnv(gym.Env):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, "
                 f"got {render_mode!r}"
             )
-        self.config = CONFIGS[robot]
         self.localization = localization
         self.render_mode = render_mode
         self.weights = reward_weights or RewardWeights()
         self._closed = False
 
         self.sim = Simulator(gui=render_mode == "human")
-        self.arm = Arm(self.sim, robot, record_link_frames=False)
-        self.sensor = TorqueSensor(self.arm.dof, sensor, dt=self.sim.timestep)
+        self.arm = Arm(self.sim, rs.urdf, record_link_frames=False)
+        self.arm.set_gains(rs.controller.omega, rs.controller.zeta)
+        self.sensor = TorqueSensor(self.arm.dof, rs.sensor if sensor is None else sensor,
+                                   dt=self.sim.timestep)
         self.observer = MomentumObserver(self.arm)
         # the localizer's settings, once: RobotInfo hands them to controllers that localize
-        self._localizer_kw = dict(surface=surface, in_plane=self.config.planar,
-                                  edges=self.config.planar, friction=friction,
+        lz = rs.localizer
+        surface = lz.surface if surface is None else surface
+        self._localizer_kw = dict(surface=surface, in_plane=lz.in_plane, edges=lz.edges,
+                                  friction=lz.friction if friction is None else friction,
                                   noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM,
                                   **({} if strategy is None else {"strategy": strategy}))
-        self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar,
-                                 edges=self.config.planar)
+        self.model = robot_model(self.arm.urdf, surface, in_plane=lz.in_plane, edges=lz.edges)
         self.localizer = (make_localizer(self.arm.urdf, self._localizer_kw)
                           if localization == "estimate" else None)
         if self.localizer is not None:
@@ -240,14 +245,14 @@ class RecoveryEnv(gym.Env):
             )
         self.geometry = arm_geometry(self.arm.urdf, [self.arm.base_name, *self.arm.link_names])
         self.task = RecoveryTask(
-            self.config, chain, self.arm.lower, self.arm.upper, self.arm.has_limits,
+            rs, chain, self.arm.lower, self.arm.upper, self.arm.has_limits,
             self.geometry, self.arm.base_name, obstacle_size=obstacle_size,
         )
 
         n = self.arm.dof
         self.n_sub = int(round(CONTROL_DT / self.sim.timestep))
         vlim = np.where(self.arm.velocity_limit > 0, self.arm.velocity_limit, np.inf)
-        self.max_speed = np.minimum(self.config.max_speed, 0.5 * vlim)
+        self.max_speed = np.minimum(rs.controller.max_speed, 0.5 * vlim)
         self._sigma = self.sensor.noise_std
         self._threshold = threshold(n, FALSE_ALARM)
         self.bodies = tuple(b.name for b in self.model.bodies)
@@ -270,24 +275,24 @@ class RecoveryEnv(gym.Env):
         q_hi = np.where(self.arm.has_limits, self.arm.upper, 4.0 * np.pi)
         v = np.where(np.isfinite(vlim), 2.0 * vlim, 20.0)
         e = np.where(self.arm.effort_limit > 0, 2.0 * self.arm.effort_limit, 1e3)
-        t_max = self.config.max_episode_steps * CONTROL_DT + 60.0
+        t_max = rs.task.max_episode_steps * CONTROL_DT + 60.0
         reach = 4.0
         lows = [q_lo, -v, -e, [0.0], q_lo, [0.0], np.zeros(K), -reach * np.ones(3),
                 -np.ones(3), [0.0], [0.0]]
         highs = [q_hi, v, e, [1.0], q_hi, [t_max], np.ones(K), reach * np.ones(3),
-                 np.ones(3), [10.0 * self.config.force_limit], [1.0]]
+                 np.ones(3), [10.0 * rs.task.force_limit], [1.0]]
         self._obs_low = np.concatenate(lows).astype(np.float32)
         self._obs_high = np.concatenate(highs).astype(np.float32)
         self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
         self.robot_info = RobotInfo(
-            robot=robot, urdf=self.arm.urdf, dof=n, lower=self.arm.lower.copy(),
+            robot=rs.name, urdf=self.arm.urdf, dof=n, lower=self.arm.lower.copy(),
             upper=self.arm.upper.copy(), has_limits=self.arm.has_limits.copy(),
             max_speed=self.max_speed.copy(), control_dt=CONTROL_DT, goal_tol=GOAL_TOL,
             layout=dict(self.layout), bodies=self.bodies,
             localizer=dict(self._localizer_kw),
             links=(self.arm.base_name, *self.arm.link_names), max_lead=MAX_LEAD,
-            sensing=localization,
+            sensing=localization, planner=asdict(rs.planner),
         )
         self._renderer = None
         self.obstacle = None
@@ -446,8 +451,9 @@ class RecoveryEnv(gym.Env):
                 and self.clear >= CLEAR_DISTANCE):
             self.t_clear = self._since_detection()
         q, qd = self.arm.state
-        if self.step_force > self.config.force_limit:
-            self.damage = f"contact force {self.step_force:.0f} N > {self.config.force_limit} N"
+        force_limit = self.robot_spec.task.force_limit
+        if self.step_force > force_limit:
+            self.damage = f"contact force {self.step_force:.0f} N > {force_limit} N"
         lim = self.arm.has_limits & (
             (q <= self.arm.lower + LIMIT_TOL) | (q >= self.arm.upper - LIMIT_TOL)
         )
@@ -647,8 +653,8 @@ class RecoveryEnv(gym.Env):
         from touchloc.envs.render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer(self.sim, self.config.camera, self._init_kwargs["width"],
-                                      self._init_kwargs["height"])
+            self._renderer = Renderer(self.sim, asdict(self.robot_spec.camera),
+                                      self._init_kwargs["width"], self._init_kwargs["height"])
         tc = self.true_contact if self.in_contact else None
         est = self.c_point if self.c_body >= 0 and self.localization != "none" else None
         self._renderer.mark(est, None if tc is None else tc["p_W"])
@@ -677,3 +683,11 @@ class RecoveryEnv(gym.Env):
             rng = np.random.Generator(np.random.PCG64())
             rng.bit_generator.state = state["np_random"]
             self._np_random = rng
+
+
+def make_recovery(robot: str | Path, **kwargs: Any) -> gym.Env:
+    """Entry point of ``touchloc/Recovery-v0``: a :class:`RecoveryEnv` of ``robot`` (a shipped
+    name or the path of a robot.yaml; the other keywords are RecoveryEnv's) truncated at its
+    robot.yaml's ``task.max_episode_steps`` (a registration cannot know it in advance)."""
+    env = RecoveryEnv(robot=robot, **kwargs)
+    return TimeLimit(env, env.robot_spec.task.max_episode_steps)

@@ -1,7 +1,8 @@
 """The recovery task: per robot, a start, a goal and an obstacle the nominal motion must hit.
 
 Scenario distribution (the same for every policy and baseline; a scenario is a pure function
-of the episode's seed):
+of the episode's seed; the per-robot values, ``q_center``, ``move``, ..., are the ``task``
+section of the robot's ``robot.yaml``, :class:`touchloc.meshes.TaskSpec`):
 
 1. Start ``q_s`` uniform in ``q_center ± q_spread`` (clipped into the joint limits); goal
    ``q_g = q_s + δ`` with δ a random direction over ``move_joints`` scaled to a joint-space
@@ -9,10 +10,10 @@ of the episode's seed):
    ``q_s`` to ``q_g`` on a smoothstep time law whose peak joint speed is ``nominal_speed``.
 2. A target link uniform over ``target_links`` (the links the localizer can resolve), a path
    fraction ``s_hit`` uniform in [0.3, 0.7], and an obstacle: box, sphere or cylinder with
-   equal probability, every dimension (edge, diameter, length) uniform in 4–20 cm, random
-   orientation (about z only on the planar arm, centred in its plane). The obstacle is put on
-   the leading side of the target link at ``q(s_hit)``, overlapping it by 20–50 % of its
-   smallest dimension, so the link sweeps into it.
+   equal probability, every dimension (edge, diameter, length) uniform in ``obstacle.size``
+   (4–20 cm), random orientation (about z only with ``planar``, centred in the arm's plane).
+   The obstacle is put on the leading side of the target link at ``q(s_hit)``, overlapping it
+   by 20–50 % of its smallest dimension, so the link sweeps into it.
 3. Verified with python-fcl before the episode: the nominal path, sampled every 1 % of its
    length, must first collide with a target link, at a path fraction in [0.1, 0.9]; the start
    and the goal must clear the obstacle by ``start_goal_clearance``; the fixed base must
@@ -24,7 +25,7 @@ motion after backing off hits it again: a recovery has to go around it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import fcl
 import numpy as np
@@ -35,73 +36,9 @@ from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, 
 from touchloc.envs.scenarios import smoothstep
 from touchloc.localize.kinematics import forward_kinematics
 from touchloc.localize.urdf import Chain
+from touchloc.meshes import RobotSpec
 
 SHAPES = ("box", "sphere", "cylinder")
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    """Per-robot task parameters (rad, rad/s, m, N, s)."""
-
-    robot: str
-    target_links: tuple[str, ...]
-    q_center: tuple[float, ...]
-    q_spread: tuple[float, ...]
-    move: tuple[float, float]  # joint-space length of q_g - q_s, rad
-    move_joints: tuple[int, ...]  # joints the displacement δ uses
-    nominal_speed: float  # peak joint speed of the nominal motion, rad/s
-    max_speed: float  # |action| = 1 commands this joint speed, rad/s (capped by the URDF)
-    force_limit: float  # N, contact force that counts as damage
-    max_episode_steps: int
-    planar: bool = False
-    camera: dict = field(default_factory=dict)
-
-
-PLANAR = RobotConfig(
-    robot="planar",
-    # the paper's link 1 is under-constrained (one joint): contacts there are not localizable
-    target_links=("link2", "link3"),
-    q_center=(0.0, 0.6, 0.6),
-    q_spread=(0.6, 0.6, 0.6),
-    move=(1.2, 1.8),
-    move_joints=(0, 1, 2),
-    nominal_speed=0.6,
-    max_speed=0.8,
-    force_limit=300.0,
-    max_episode_steps=300,
-    planar=True,
-    camera=dict(target=(0.8, 0.8, 0.0), distance=4.5, yaw=0.0, pitch=-89.0),
-)
-
-CURVED = RobotConfig(
-    robot="curved",
-    target_links=("link4", "link5", "link6", "link7"),
-    q_center=(0.0, 0.6, 0.0, -1.0, 0.0, 0.8, 0.0),
-    q_spread=(1.0, 0.4, 0.6, 0.5, 0.6, 0.5, 0.5),
-    move=(1.0, 1.6),
-    move_joints=(0, 1, 3, 5),
-    nominal_speed=0.6,
-    max_speed=0.8,
-    force_limit=150.0,
-    max_episode_steps=300,
-    camera=dict(target=(0.0, 0.0, 0.6), distance=2.2, yaw=45.0, pitch=-25.0),
-)
-
-PANDA = RobotConfig(
-    robot="panda",
-    target_links=("panda_link4", "panda_link5", "panda_link6", "panda_link7"),
-    q_center=(0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8),
-    q_spread=(1.0, 0.4, 0.6, 0.4, 0.6, 0.4, 0.5),
-    move=(1.0, 1.6),
-    move_joints=(0, 1, 3, 5),
-    nominal_speed=0.6,
-    max_speed=0.8,
-    force_limit=150.0,
-    max_episode_steps=300,
-    camera=dict(target=(0.3, 0.0, 0.4), distance=1.8, yaw=50.0, pitch=-25.0),
-)
-
-CONFIGS: dict[str, RobotConfig] = {"planar": PLANAR, "curved": CURVED, "panda": PANDA}
 
 
 @dataclass(frozen=True)
@@ -247,33 +184,40 @@ class RecoveryTask:
 
     def __init__(
         self,
-        config: RobotConfig,
+        robot: RobotSpec,
         chain: Chain,
         lower: np.ndarray,
         upper: np.ndarray,
         has_limits: np.ndarray,
         geometry: ArmGeometry,
         base_link: str,
-        obstacle_size: tuple[float, float] = (0.04, 0.20),
-        start_goal_clearance: float = 0.04,
-        max_attempts: int = 300,
-        samples: int = 100,
+        obstacle_size: tuple[float, float] | None = None,
+        start_goal_clearance: float | None = None,
+        max_attempts: int | None = None,
+        samples: int | None = None,
     ) -> None:
-        lo, hi = (float(x) for x in obstacle_size)
+        """``robot``'s task and obstacle settings (its robot.yaml); the keywords override the
+        obstacle settings."""
+        ob = robot.task.obstacle
+        size = ob.size if obstacle_size is None else obstacle_size
+        lo, hi = (float(x) for x in size)
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
             raise ValueError(f"obstacle_size must be (min, max) m with 0 < min <= max, got "
-                             f"{obstacle_size}")
+                             f"{size}")
+        config = robot.task
         for link in config.target_links:
             if link not in geometry.links:
                 raise ValueError(f"target link {link!r} has no collision surface")
+        self.robot = robot.name
         self.config = config
         self.chain = chain
         self.geometry = geometry
         self.base_link = base_link
         self.size = (lo, hi)
-        self.clearance = float(start_goal_clearance)
-        self.max_attempts = int(max_attempts)
-        self.samples = int(samples)
+        self.clearance = float(ob.start_goal_clearance if start_goal_clearance is None
+                               else start_goal_clearance)
+        self.max_attempts = int(ob.max_attempts if max_attempts is None else max_attempts)
+        self.samples = int(ob.samples if samples is None else samples)
         n = chain.n_joints
         margin = 0.1
         self.lo = np.where(has_limits, lower + margin, -2.0 * np.pi)
@@ -281,7 +225,7 @@ class RecoveryTask:
         self.q_center = np.asarray(config.q_center, float)
         self.q_spread = np.asarray(config.q_spread, float)
         if self.q_center.shape != (n,) or self.q_spread.shape != (n,):
-            raise ValueError(f"config {config.robot}: q_center/q_spread must have {n} entries")
+            raise ValueError(f"robot {robot.name}: q_center/q_spread must have {n} entries")
         self._link_idx = {name: chain.link_index(name) for name in geometry.links}
 
     # -- pieces ----------------------------------------------------------------------------
@@ -325,7 +269,7 @@ class RecoveryTask:
                 return out
             reasons[out] = reasons.get(out, 0) + 1
         raise RuntimeError(
-            f"could not place an obstacle on the nominal path of {self.config.robot!r} in "
+            f"could not place an obstacle on the nominal path of {self.robot!r} in "
             f"{self.max_attempts} attempts (obstacle size {self.size} m); rejections: {reasons}"
         )
 

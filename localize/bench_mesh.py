@@ -41,6 +41,8 @@ from numba import njit
 
 from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import RobotModel
+from touchloc.meshes import ROBOTS, load_robot
+from touchloc.meshes.robot import resolve_urdf
 
 STRATS = ("hierarchical", "brute-force", "particle")
 CONTROL_MS = 2.0  # CPU time of the fixed control workload timed after each query
@@ -48,8 +50,11 @@ CONTROL_MS = 2.0  # CPU time of the fixed control workload timed after each quer
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="panda",
-                        help="panda | curved | kuka | path to a URDF (default panda)")
-    parser.add_argument("--surface", default="visual", choices=("visual", "collision"))
+                        help="a shipped robot (panda, curved, planar) | kuka | path to a "
+                             "robot.yaml or a URDF (default panda)")
+    parser.add_argument("--surface", default=None, choices=("visual", "collision"),
+                        help="meshes to localize on (default: the robot.yaml's "
+                             "bench.surface, visual)")
     parser.add_argument("--noise", type=float, nargs="+", default=[0.01, 0.05, 0.2],
                         help="torque noise std levels, N·m")
     parser.add_argument("--trials", type=int, default=500, help="contacts per noise level")
@@ -81,22 +86,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
 
 
+#: robots the bench knows by name besides the shipped ones: pybullet_data's KUKA iiwa
+ALIASES = {"kuka": "pybullet_data:kuka_iiwa/model.urdf"}
+
+
 def robot_path(name: str) -> Path:
-    """URDF of a named robot (shipped meshes when present, else pybullet_data)."""
-    if name in ("panda", "curved"):
-        try:
-            from touchloc.meshes import urdf_path
-
-            return urdf_path(name)
-        except (FileNotFoundError, ValueError, ImportError):
-            if name == "curved":
-                raise
-    if name in ("panda", "kuka"):
-        import pybullet_data
-
-        sub = "franka_panda/panda.urdf" if name == "panda" else "kuka_iiwa/model.urdf"
-        return Path(pybullet_data.getDataPath()) / sub
+    """URDF of a shipped robot, of a robot.yaml (path), of an alias, or a URDF path."""
+    if name in ROBOTS or name.endswith((".yaml", ".yml")):
+        return load_robot(name).urdf
+    if name in ALIASES:
+        return resolve_urdf(ALIASES[name], Path.cwd())
     return Path(name)
+
+
+def default_surface(name: str) -> str:
+    """The surface the bench localizes on for ``name``: its robot.yaml's ``bench.surface``
+    (shipped robots and robot.yaml paths), else 'visual'."""
+    if name in ROBOTS or name.endswith((".yaml", ".yml")):
+        return load_robot(name).bench.surface
+    return "visual"
 
 
 def limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
@@ -178,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     path = robot_path(args.robot)
+    if args.surface is None:
+        args.surface = default_surface(args.robot)
     print(f"touchloc bench mesh: robot {args.robot} ({path}), surface {args.surface}, "
           f"seed {args.seed}, trials {args.trials}, noise {args.noise}")
     model = RobotModel.from_urdf(path, surface=args.surface)

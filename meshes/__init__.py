@@ -1,32 +1,45 @@
-"""Link meshes and URDFs shipped with touchloc.
+"""Shipped robots (URDF, meshes and a ``robot.yaml`` per folder) and the loader of robot files.
 
-``urdf_path(name)`` returns the path of a shipped robot's URDF; the names are
-the keys of ``ROBOTS``.
+``load_robot(name_or_path)`` reads a shipped robot (a name of ``ROBOTS``) or a user's
+``robot.yaml`` into a :class:`RobotSpec` (schema: :mod:`touchloc.meshes.robot`);
+``urdf_path(name)`` is a shipped robot's URDF; ``sensor_presets()`` the torque-sensor presets
+of ``sensors.yaml``.
 """
 
 from __future__ import annotations
 
-from importlib.resources import files
 from pathlib import Path
 
-# name -> URDF path relative to this package
-ROBOTS: dict[str, str] = {
-    "planar": "planar/planar_arm.urdf",
-    "curved": "curved/curved_arm.urdf",
-    "panda": "panda/panda.urdf",
-}
+from touchloc.meshes.robot import (
+    BenchSpec,
+    CameraSpec,
+    ControllerSpec,
+    LocalizerSpec,
+    ObstacleSpec,
+    PlannerSpec,
+    RobotSpec,
+    RobotSpecError,
+    TaskSpec,
+    load_robot,
+    mesh_root,
+    sensor_presets,
+    shipped_robots,
+    spec_from_dict,
+)
 
-
-def mesh_root() -> Path:
-    """Directory holding the shipped meshes and URDFs."""
-    return Path(str(files(__name__)))
+#: names of the shipped robots (folders with a robot.yaml)
+ROBOTS: tuple[str, ...] = shipped_robots()
 
 
 def urdf_path(name: str) -> Path:
-    """Path of the shipped robot ``name`` ('planar', 'curved', 'panda')."""
+    """Path of the shipped robot ``name``'s URDF (one of ``ROBOTS``)."""
     if name not in ROBOTS:
         raise ValueError(f"unknown robot {name!r}; shipped robots are {sorted(ROBOTS)}")
-    path = mesh_root() / ROBOTS[name]
-    if not path.is_file():
-        raise FileNotFoundError(f"shipped URDF for {name!r} is missing: {path}")
-    return path
+    return load_robot(name).urdf
+
+
+__all__ = [
+    "ROBOTS", "BenchSpec", "CameraSpec", "ControllerSpec", "LocalizerSpec", "ObstacleSpec",
+    "PlannerSpec", "RobotSpec", "RobotSpecError", "TaskSpec", "load_robot", "mesh_root",
+    "sensor_presets", "shipped_robots", "spec_from_dict", "urdf_path",
+]

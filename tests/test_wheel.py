@@ -26,11 +26,16 @@ def test_wheel_installs_and_finds_meshes(tmp_path):
     py = venv / "bin" / "python"
     subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(whl)], check=True)
     # no dependencies are installed: the package root and its meshes must need none
+    # (robot.yaml is parsed by pyyaml, a dependency: here only the files are looked for)
     probe = (
         "import touchloc, touchloc.meshes as m, re, pathlib\n"
         "assert 'site-packages' in touchloc.__file__, touchloc.__file__\n"
+        "assert (m.mesh_root() / 'sensors.yaml').is_file()\n"
+        "assert sorted(m.ROBOTS) == ['curved', 'panda', 'planar'], m.ROBOTS\n"
         "for name in m.ROBOTS:\n"
-        "    u = m.urdf_path(name)\n"
+        "    d = m.mesh_root() / name\n"
+        "    ref = re.search(r'^urdf: (\\S+)$', (d / 'robot.yaml').read_text(), re.M)[1]\n"
+        "    u = d / ref\n"
         "    for ref in re.findall(r'filename=\"([^\"]+)\"', u.read_text()):\n"
         "        assert (u.parent / ref).is_file(), (name, ref)\n"
         "print('ok', sorted(m.ROBOTS))\n"

@@ -28,6 +28,7 @@ would drive a real robot.
 from __future__ import annotations
 
 import time
+from dataclasses import asdict
 from typing import Any, Protocol
 
 import numpy as np
@@ -37,6 +38,7 @@ from touchloc.envs.freespace import TRAIL_STEP, extend_trail, free_poses, link_p
 from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
+from touchloc.meshes import PlannerSpec
 
 
 def control_points(triangles: np.ndarray, spacing: float, rng: np.random.Generator,
@@ -196,23 +198,13 @@ class Reverse(Baseline):
         return self.toward(q, start if self.backing else o["goal"], speed=0.75)
 
 
-#: the planner's ball radius (m) and speeds (fraction of the speed limit) where not given
-PLANNER_DEFAULTS = {"radius": 0.12, "follow_speed": 0.9, "near_speed": 0.6, "hedge": False,
-                    "track_reference": False}
-#: per robot, chosen on seeds 3000–3099 and 5000–5199 (not the evaluation's): the planar
-#: arm's detours are long, so it follows them at full speed, and its obstacles (up to 20 cm
-#: boxes, next to 1 m links) need a bigger ball
-PLANNER_TUNED: dict[str, dict[str, float]] = {
-    "planar": {"radius": 0.16, "follow_speed": 1.0, "near_speed": 0.8, "hedge": True,
-               "track_reference": True},
-}
-
-
 class RetreatLocalized(Baseline):
     """Retreat along the localized normal, then detour around what was touched.
 
     ``radius``: m, the obstacle is modelled as a ball of this radius behind each localized
-    contact point (tangent to the surface there; default per robot, :data:`PLANNER_TUNED`);
+    contact point (tangent to the surface there); where ``radius``, ``follow_speed``,
+    ``near_speed``, ``hedge`` or ``track_reference`` are not given, the robot's own tuning
+    (its robot.yaml's ``planner`` section, ``robot.planner``);
     ``margin``: m of extra clearance required
     from the ball; ``retreat_distance``: m the contact point backs off before planning;
     ``follow_speed`` / ``near_speed``: fraction of the speed limit along the detour, and
@@ -234,7 +226,7 @@ class RetreatLocalized(Baseline):
                  hedge: bool | None = None, hedge_spacing: float = 0.08, max_hedge: int = 5,
                  track_reference: bool | None = None,
                  seed: int = 0) -> None:
-        tuned = {**PLANNER_DEFAULTS, **PLANNER_TUNED.get(robot.robot, {})}
+        tuned = {**asdict(PlannerSpec()), **robot.planner}
         # ties are the estimate's: with the true contact (or none) observed, nothing to hedge
         self.hedge = bool(tuned["hedge"] if hedge is None else hedge) and \
             robot.sensing == "estimate"
