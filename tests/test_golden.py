@@ -55,10 +55,11 @@ def assert_matches(expected: Any, actual: Any, where: str = "", rtol: float = 0.
             assert_matches(v, actual[k], f"{where}.{k}", overrides=overrides, **tol)
     elif isinstance(expected, list):
         assert isinstance(actual, list), f"{where}: expected a list, got {actual!r}"
-        assert len(actual) == len(expected), (
-            f"{where}: length {len(actual)} != recorded {len(expected)}")
+        # the common prefix first: a divergence is reported at its first element
         for i, (e, a) in enumerate(zip(expected, actual)):
             assert_matches(e, a, f"{where}[{i}]", rtol, atol, overrides)
+        assert len(actual) == len(expected), (
+            f"{where}: length {len(actual)} != recorded {len(expected)}")
     elif isinstance(expected, float) and not isinstance(actual, bool):
         assert isinstance(actual, float | int), f"{where}: expected a float, got {actual!r}"
         ok = math.isclose(actual, expected, rel_tol=rtol, abs_tol=atol) or (
@@ -85,8 +86,12 @@ def test_fixed_action_rollout_without_localization() -> None:
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_retreat_localized_episode(env_id: str) -> None:
-    assert_matches(_load("baseline", env_id), scenes.baseline_episode(env_id), env_id,
-                   **ROLLOUT_TOL)
+    rec, got = _load("baseline", env_id), scenes.baseline_episode(env_id)
+    for seed, episode in rec["seeds"].items():
+        # the actions first: a divergence is reported at the step where the baseline's differ
+        assert_matches(episode["actions"], got["seeds"][seed]["actions"],
+                       f"{env_id}.seeds.{seed}.actions", **ROLLOUT_TOL)
+    assert_matches(rec, got, env_id, **ROLLOUT_TOL)
 
 
 @pytest.mark.parametrize("robot", scenes.ROBOTS)
