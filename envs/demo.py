@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -107,7 +108,7 @@ def _snapshots(env, est, tc: dict) -> dict:
     h = u.last_hypothesis  # the estimate's hypothesis the observation shows
     p_est = None if h is None else h.point_world
     centre = p_true if p_true is not None else (p_est if p_est is not None else np.zeros(3))
-    cam = u.config.camera
+    cam = asdict(u.robot_spec.camera)
     wide = Renderer(u.sim, dict(target=tuple(0.5 * (np.asarray(centre) + cam["target"])),
                                 distance=0.7 * cam.get("distance", 2.0), yaw=cam.get("yaw", 45.0),
                                 pitch=cam.get("pitch", -30.0)), 480, 360)
