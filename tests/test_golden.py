@@ -85,6 +85,11 @@ def test_fixed_action_rollout_without_localization() -> None:
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
+def test_push_into_obstacle(env_id: str) -> None:
+    assert_matches(_load("push", env_id), scenes.push_rollout(env_id), env_id, **ROLLOUT_TOL)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
 def test_retreat_localized_episode(env_id: str) -> None:
     rec, got = _load("baseline", env_id), scenes.baseline_episode(env_id)
     for seed, episode in rec["seeds"].items():
@@ -106,5 +111,6 @@ def test_fixtures_cover_every_env_id() -> None:
     """Every registered id has its fixtures (a new id must be recorded, not skipped)."""
     for env_id in ENV_IDS:
         assert scenes.fixture_path("baseline", env_id).is_file(), env_id
+        assert scenes.fixture_path("push", env_id).is_file(), env_id
         for loc in ("estimate", "oracle"):
             assert scenes.fixture_path("rollout", f"{env_id}_{loc}").is_file(), (env_id, loc)

@@ -33,6 +33,7 @@ def main() -> None:
         _write(scenes.fixture_path("rollout", f"{env_id}_{loc}"), scenes.rollout(env_id, loc))
     for env_id in ENV_IDS:
         _write(scenes.fixture_path("baseline", env_id), scenes.baseline_episode(env_id))
+        _write(scenes.fixture_path("push", env_id), scenes.push_rollout(env_id))
 
 
 if __name__ == "__main__":

@@ -5,6 +5,8 @@ Three kinds, each a JSON-ready dict (floats as Python floats, arrays as nested l
 
 - :func:`rollout`: ``env.reset(seed)`` then a fixed seeded action sequence (``ROLLOUT_STEPS``
   steps or until the episode ends): observations, rewards, flags and the info fields;
+- :func:`push_rollout`: ``env.reset(seed)`` then full speed toward the goal, through the
+  obstacle, until the episode ends (damage) or ``PUSH_STEPS``: the termination path;
 - :func:`baseline_episode`: a whole ``retreat_localized`` episode: length, outcome, total
   reward, final observation and the actions the baseline sent;
 - :func:`localizer_answers`: the localizer's answers (hierarchical and brute force) on stored
@@ -31,6 +33,7 @@ ACTION_SCALE = 0.5  # fraction of max_speed: large enough to move, small enough 
 #: every id under "estimate" and "oracle"; "none" on one id (its contact fields stay zero)
 NONE_ID = "touchloc/CurvedArmRecovery-v0"
 BASELINE = "retreat_localized"
+PUSH_STEPS = 40
 ROBOTS = ("planar", "curved", "panda")
 STRATEGIES = ("hierarchical", "brute-force")
 N_CONTACTS = 5  # per robot, noise-free and as many noisy
@@ -92,6 +95,34 @@ def rollout(env_id: str, localization: str) -> dict[str, Any]:
                 rec["info"].append(info)
                 if term or trunc:
                     break
+            out["seeds"][str(seed)] = rec
+    finally:
+        env.close()
+    return _plain(out)
+
+
+def push_rollout(env_id: str) -> dict[str, Any]:
+    """Per seed, under "estimate": reset, then every joint at full speed toward the goal (the
+    nominal direction, into the obstacle) until the episode ends or PUSH_STEPS."""
+    env = gym.make(env_id, localization="estimate")
+    layout = env.unwrapped.layout
+    out: dict[str, Any] = {"env": env_id, "seeds": {}}
+    try:
+        for seed in SEEDS:
+            obs, info = env.reset(seed=seed)
+            rec: dict[str, Any] = {"obs": [], "reward": [], "terminated": [],
+                                   "truncated": [], "info": []}
+            for _ in range(PUSH_STEPS):
+                a = np.sign(obs[layout["goal"]] - obs[layout["q"]]).astype(np.float32)
+                obs, r, term, trunc, info = env.step(a)
+                rec["obs"].append(obs)
+                rec["reward"].append(r)
+                rec["terminated"].append(term)
+                rec["truncated"].append(trunc)
+                rec["info"].append(info)
+                if term or trunc:
+                    break
+            rec["outcome"] = _outcome(info, term)
             out["seeds"][str(seed)] = rec
     finally:
         env.close()
