@@ -42,7 +42,7 @@ from numba import njit
 from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import RobotModel
 from touchloc.meshes import ROBOTS, load_robot
-from touchloc.meshes.robot import resolve_urdf
+from touchloc.meshes.robot import resolve_urdf_ref
 
 STRATS = ("hierarchical", "brute-force", "particle")
 CONTROL_MS = 2.0  # CPU time of the fixed control workload timed after each query
@@ -95,7 +95,7 @@ def robot_path(name: str) -> Path:
     if name in ROBOTS or name.endswith((".yaml", ".yml")):
         return load_robot(name).urdf
     if name in ALIASES:
-        return resolve_urdf(ALIASES[name], Path.cwd())
+        return resolve_urdf_ref(ALIASES[name], Path.cwd())
     return Path(name)
 
 

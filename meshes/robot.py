@@ -315,7 +315,7 @@ def _read_yaml(path: Path) -> Any:
         raise RobotSpecError(f"{path}: not valid YAML: {e}") from None
 
 
-def resolve_urdf(ref: str, base: Path) -> Path:
+def resolve_urdf_ref(ref: str, base: Path) -> Path:
     """The URDF file a robot.yaml's ``urdf`` names: ``pybullet_data:<path>`` inside
     pybullet_data, else a path (relative to ``base``, the yaml's folder). Not checked here."""
     if ref.startswith(PYBULLET_DATA):
@@ -348,7 +348,7 @@ def _parse(data: Any, file: Path | str, base: Path, presets: Mapping[str, Any]) 
     r = _Reader(data, file)
     name = r.text("name")
     urdf_ref = r.text("urdf")
-    urdf = resolve_urdf(urdf_ref, base)
+    urdf = resolve_urdf_ref(urdf_ref, base)
     dof, links = _urdf_structure(r, urdf)
     env_id = r.get("env_id", None)
     if env_id is not None and (not isinstance(env_id, str) or "/" not in env_id):

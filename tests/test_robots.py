@@ -233,12 +233,16 @@ def test_generic_id_matches_the_robot_id():
             ra, rb = a.step(act), b.step(act)
             np.testing.assert_array_equal(ra[0], rb[0])
             assert ra[1:4] == rb[1:4]
-        # the time limit comes from the robot.yaml
-        short = dict(load_robot("planar").to_dict())
-        assert short["task"]["max_episode_steps"] == 300
     finally:
         a.close()
         b.close()
+
+
+def test_generic_id_needs_a_known_robot():
+    with pytest.raises(TypeError, match="robot"):
+        gym.make(GENERIC_ID)
+    with pytest.raises(RobotSpecError, match="unknown robot 'ur5': shipped robots are"):
+        gym.make(GENERIC_ID, robot="ur5")
 
 
 def test_generic_id_time_limit_is_the_yaml_s(tmp_path):
