@@ -88,6 +88,7 @@ BAD = [
     ("planner.radius", 0.0, "planner.radius", "> 0"),
     ("camera.target", [0.0, 0.0], "camera.target", "3 entries"),
     ("bench.surface", "hull", "bench.surface", "one of"),
+    ("bench.e2e_links", ["link5", "wing"], "bench.e2e_links", "'wing' is not a link"),
 ]
 
 
