@@ -199,11 +199,11 @@ def test_env_uses_the_shipped_spec(robot):
         assert u.arm.urdf == spec.urdf and u.arm.dof == spec.dof
         assert (u.arm.kp, u.arm.kd) == (spec.controller.omega ** 2,
                                         2.0 * spec.controller.zeta * spec.controller.omega)
-        vlim = np.where(u.arm.velocity_limit > 0, u.arm.velocity_limit, np.inf)
-        np.testing.assert_array_equal(u.max_speed,
-                                      np.minimum(spec.controller.max_speed, 0.5 * vlim))
-        assert u.sensor.spec == PRESETS[spec.sensor]
         info = u.robot_info
+        vlim = np.where(u.arm.velocity_limit > 0, u.arm.velocity_limit, np.inf)
+        np.testing.assert_array_equal(info.max_speed,
+                                      np.minimum(spec.controller.max_speed, 0.5 * vlim))
+        assert info.localizer["noise_std"] == PRESETS[spec.sensor].noise_std
         assert info.robot == spec.name
         lz = spec.localizer
         assert {k: info.localizer[k] for k in ("surface", "in_plane", "edges", "friction")} == \
