@@ -1,22 +1,20 @@
-"""``touchloc bench mesh`` end to end on a tiny run: the table's rows and the JSON keys."""
+"""``touchloc bench mesh`` (the CLI over :mod:`touchloc.bench.mesh`) on a tiny run: the table's
+rows and the JSON keys."""
 
 from __future__ import annotations
 
-import argparse
 import json
 
-from touchloc.localize import bench_mesh
+from touchloc.bench import mesh as bench_mesh
+from touchloc.cli import main
 
 
 def test_bench_mesh_small_run(tmp_path, capsys):
-    parser = argparse.ArgumentParser()
-    bench_mesh.add_arguments(parser)
     out = tmp_path / "bench.json"
-    args = parser.parse_args(["--robot", "curved", "--surface", "collision", "--noise", "0.05",
-                              "--trials", "4", "--scaling", "0", "--stream", "3",
-                              "--strategies", "hierarchical", "brute-force", "particle",
-                              "--json", str(out), "--plot", str(tmp_path / "cdf.png")])
-    assert bench_mesh.run(args) == 0
+    assert main(["bench", "mesh", "--robot", "curved", "--surface", "collision", "--noise",
+                 "0.05", "--trials", "4", "--scaling", "0", "--stream", "3",
+                 "--strategies", "hierarchical", "brute-force", "particle",
+                 "--json", str(out), "--plot", str(tmp_path / "cdf.png")]) == 0
     res = json.loads(out.read_text())
     for s in ("hierarchical", "brute-force", "particle", "particle-stream3"):
         d = res["strategies"][s]

@@ -1,4 +1,4 @@
-"""The touchloc command line: subcommands dispatch, and bad arguments fail clearly."""
+"""The touchloc command line: commands dispatch, help shows defaults, misuse fails in one line."""
 
 from __future__ import annotations
 
@@ -8,14 +8,61 @@ import sys
 
 import pytest
 
-from touchloc.cli import main
+from touchloc.cli import COMMANDS, main
+
+
+def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "touchloc", *args], capture_output=True,
+                          text=True, timeout=timeout)
 
 
 def test_help_lists_commands_without_importing_heavy_modules():
-    code = ("import sys; from touchloc.cli import build_parser; build_parser([]); "
-            "print('pybullet' in sys.modules, 'torch' in sys.modules)")
+    code = ("import sys; from touchloc.cli import build_parser; build_parser(); "
+            "print('pybullet' in sys.modules, 'torch' in sys.modules, "
+            "'touchloc.localize' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "False"]
+    assert out.stdout.split() == ["False", "False", "False"]
+
+
+@pytest.mark.parametrize("words", [[], ["evaluate"], ["bench", "mesh"], ["demo"]],
+                         ids=lambda w: "-".join(w) or "top")
+def test_help_has_no_pybullet_banner_and_shows_defaults(words):
+    out = _cli(*words, "--help", timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "pybullet build time" not in out.stdout + out.stderr
+    assert "usage: touchloc" in out.stdout
+    if words == ["evaluate"]:
+        assert "(default: 200)" in " ".join(out.stdout.split())  # --episodes
+
+
+def test_every_command_has_help_with_defaults(capsys):
+    for group, name in COMMANDS:
+        words = [name] if group is None else [group, name]
+        assert main([*words, "--help"]) == 0
+        text = " ".join(capsys.readouterr().out.split())
+        assert "(default: " in text, words
+
+
+def test_version(capsys):
+    from touchloc import __version__
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"touchloc {__version__}"
+
+
+def test_help_lists_match_the_library():
+    """The ids and names the help texts show (kept in the CLI so that --help stays fast) are
+    the library's."""
+    import touchloc.envs
+    from touchloc.bench.mesh import STRATS
+    from touchloc.cli import _common, bench_mesh
+    from touchloc.training.baselines import BASELINES
+    from touchloc.training.config import LOCALIZATIONS
+
+    assert _common.ENV_IDS == touchloc.envs.ENV_IDS
+    assert _common.BASELINES == tuple(sorted(BASELINES))
+    assert set(_common.LOCALIZATIONS) == set(LOCALIZATIONS)
+    assert bench_mesh.STRATS == STRATS
 
 
 def test_bench_paper_json(tmp_path):
@@ -33,12 +80,79 @@ def test_bench_paper_json(tmp_path):
     assert (tmp_path / "cdf.png").stat().st_size > 10_000
 
 
-def test_bad_arguments_exit_nonzero():
-    with pytest.raises(SystemExit) as e:
-        main(["bench", "paper", "--trials", "zero"])
-    assert e.value.code == 2
-    with pytest.raises(SystemExit, match="at least 1"):
-        main(["bench", "paper", "--trials", "0"])
+def _one_line_exit_2(capsys, argv: list[str], *needles: str) -> str:
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    err = cap.err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "Traceback" not in cap.err + cap.out
+    for needle in needles:
+        assert needle in err, err
+    return err
+
+
+# misuse -> (argv, what the one line must name)
+MISUSE = {
+    "not-a-number": (["bench", "paper", "--trials", "zero"], "--trials", "'zero'"),
+    "zero-trials": (["bench", "paper", "--trials", "0"], "--trials", "at least 1"),
+    "zero-episodes": (["evaluate", "--env", "touchloc/PlanarArmRecovery-v0", "--baseline",
+                       "stop", "--episodes", "0"], "--episodes", "at least 1"),
+    "unknown-command": (["fly"], "invalid choice", "'fly'"),
+    "unknown-baseline": (["evaluate", "--env", "touchloc/PlanarArmRecovery-v0", "--baseline",
+                          "run_away"], "--baseline", "'run_away'"),
+    "demo-env": (["demo", "--env", "Panda"], "unknown env id 'Panda'",
+                 "touchloc/PandaRecovery-v0"),
+    "evaluate-env": (["evaluate", "--env", "Panda", "--baseline", "stop"], "unknown env id"),
+    "bench-mesh-robot": (["bench", "mesh", "--robot", "ur5"], "unknown robot 'ur5'", "panda"),
+}
+
+
+@pytest.mark.parametrize("case", list(MISUSE))
+def test_misuse_is_one_line_and_exit_2(capsys, case):
+    argv, *needles = MISUSE[case]
+    _one_line_exit_2(capsys, argv, *needles)
+
+
+def test_evaluate_missing_policy_path(capsys, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    missing = str(tmp_path / "nowhere")
+    _one_line_exit_2(capsys, ["evaluate", "--env", "touchloc/PlanarArmRecovery-v0", "--policy",
+                              missing], "no policy at", "nowhere")
+
+
+def test_shipped_policy_on_the_wrong_env(capsys):
+    pytest.importorskip("stable_baselines3")
+    from touchloc.training.policy import shipped_policies
+
+    if not shipped_policies("touchloc/PlanarArmRecovery-v0"):
+        pytest.skip("no shipped planar policy")
+    err = _one_line_exit_2(capsys, ["evaluate", "--env", "touchloc/PandaRecovery-v0",
+                                    "--policy", "PlanarArmRecovery-v0-ppo", "--episodes", "1"],
+                           "PlanarArmRecovery-v0", "shape")
+    assert "broadcast" not in err
+
+
+def test_misuse_through_the_console_entry_point():
+    """The installed command itself: one line on stderr, status 2, no traceback."""
+    out = _cli("demo", "--env", "Panda", timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines()[-1].startswith("touchloc demo: unknown env id")
+    assert "Traceback" not in out.stderr
+    out = _cli("evaluate", "--env", "touchloc/PandaRecovery-v0", "--baseline", "stop",
+               "--episodes", "0")
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_evaluate_prints_a_summary_and_writes_json(tmp_path, capsys):
+    path = tmp_path / "m.json"
+    assert main(["evaluate", "--env", "touchloc/PlanarArmRecovery-v0", "--baseline", "stop",
+                 "--episodes", "2", "--no-progress", "--json", str(path)]) == 0
+    out = capsys.readouterr().out
+    doc = json.loads(path.read_text())
+    assert doc["episodes"] == 2 and doc["policy"] == "stop"
+    line = next(x for x in out.splitlines() if "success rate" in x)
+    assert f"{100 * doc['success_rate']:5.1f} %" in line and "of 2" in line
+    assert "re-contact rate" in out and "success by target link" in out
 
 
 def test_demo_detects_localizes_recovers_and_draws(tmp_path, capsys):
@@ -49,4 +163,9 @@ def test_demo_detects_localizes_recovers_and_draws(tmp_path, capsys):
     est_line = next(line for line in out.splitlines() if "estimated contact" in line)
     assert true_line.split()[3] == est_line.split()[3]  # the same link
     assert "outcome: SUCCESS" in out
+    detected = next(line for line in out.splitlines() if line.startswith("detected at"))
+    stat, thr = (float(x) for x in detected.split("statistic ")[1].rstrip(")").split(" > "))
+    assert stat > thr  # read at detection, not after the episode
+    link = true_line.split()[3]
+    assert f"localized on {link}," in next(x for x in out.splitlines() if x.startswith("picture"))
     assert png.stat().st_size > 50_000

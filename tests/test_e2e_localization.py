@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from touchloc.envs.e2e import press_trial, summarize
+from touchloc.bench.e2e import press_trial, summarize
 from touchloc.envs.observer import sensor_spec
 from touchloc.localize import Localizer, RobotModel
 from touchloc.meshes import urdf_path

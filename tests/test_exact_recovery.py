@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from touchloc.bench.paper import planar_setup, run_trials
 from touchloc.localize import Localizer
-from touchloc.localize.bench_paper import planar_setup, run_trials
 from touchloc.localize.contact import tangent_basis
 
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from touchloc.bench.mesh import sample_contacts, truth_tau
 from touchloc.localize import Localizer, RobotModel, search
-from touchloc.localize.bench_mesh import sample_contacts, truth_tau
 from touchloc.meshes import urdf_path
 
 

@@ -21,7 +21,7 @@ def _model_and_venv():
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    venv = VecNormalize(DummyVecEnv([lambda: trainmod.make_env(ENV)]))
+    venv = VecNormalize(DummyVecEnv([lambda: cfgmod.make_env(ENV)]))
     model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, seed=0, device="cpu",
                 policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}})
     return model, venv
@@ -52,7 +52,7 @@ def test_bc_reduces_action_error_on_held_out_demo_states():
     # teacher fed the same stream reproduces them
     from touchloc.training.baselines import make_baseline
 
-    env = trainmod.make_env(ENV, {"localization": "oracle"})
+    env = cfgmod.make_env(ENV, {"localization": "oracle"})
     teacher = make_baseline("retreat_oracle", env.unwrapped.robot_info)
     env.close()
     for ep in eps[:2]:
@@ -113,13 +113,15 @@ def test_cli_forwards_imitation_options(monkeypatch, tmp_path):
         return tmp_path
 
     monkeypatch.setattr(trainmod, "train", fake_train)
+    from touchloc.cli import train as cli_train
+
     parser = argparse.ArgumentParser()
-    trainmod.add_arguments(parser)
-    trainmod.run(parser.parse_args(["--env", ENV, "--imitation-teacher", "retreat_oracle"]))
+    cli_train.add_arguments(parser)
+    cli_train.run(parser.parse_args(["--env", ENV, "--imitation-teacher", "retreat_oracle"]))
     assert seen["imitation"] == "retreat_oracle"
-    trainmod.run(parser.parse_args(["--env", ENV, "--no-imitation"]))
+    cli_train.run(parser.parse_args(["--env", ENV, "--no-imitation"]))
     assert seen["imitation"] is False
-    trainmod.run(parser.parse_args(["--env", ENV]))
+    cli_train.run(parser.parse_args(["--env", ENV]))
     assert seen["imitation"] is None  # the config decides
     with pytest.raises(SystemExit):
         parser.parse_args(["--env", ENV, "--no-imitation", "--imitation-teacher", "stop"])
@@ -161,7 +163,7 @@ def test_train_with_imitation_end_to_end(tmp_path):
 def test_privileged_teacher_sees_the_oracle_while_the_student_sees_zeros():
     (ep,) = immod.rollouts(ENV, {"localization": "none"}, "retreat_oracle", [100],
                            teacher_localization="oracle")
-    env = trainmod.make_env(ENV, {"localization": "none"})
+    env = cfgmod.make_env(ENV, {"localization": "none"})
     layout = env.unwrapped.layout
     env.close()
     assert not ep["obs"][:, layout["link"]].any()  # the student's observations: no contact
@@ -174,7 +176,7 @@ def test_privileged_teacher_sees_the_oracle_while_the_student_sees_zeros():
 def test_a_spent_time_budget_skips_dagger_and_the_check():
     model, venv = _model_and_venv()
     try:
-        icfg = immod.parse_config({"teacher": "stop", "episodes": 1, "epochs": 1,
+        icfg = cfgmod.parse_config({"teacher": "stop", "episodes": 1, "epochs": 1,
                                    "dagger_rounds": 2, "eval_episodes": 3, "value_epochs": 0})
         stats = immod.pretrain(model, venv, ENV, {}, icfg, deadline=0.0, log=lambda m: None)
     finally:

@@ -1,4 +1,4 @@
-"""``touchloc compare --env ID``: every baseline and policy under every localization mode.
+"""Comparison (``touchloc compare``): every baseline and policy under every localization mode.
 
 One table (markdown and CSV) and one bar plot: success rate, peak force, time to separation,
 time to a 2 cm clearance and re-contact rate, each with a 95 % confidence interval — Wilson
@@ -8,7 +8,6 @@ rows differ only by the agent and by what it is told about the contact.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -93,7 +92,7 @@ def evaluate_episodes(
     agent: Any,
     episodes: int,
     seed: int,
-    progress: bool = False,
+    progress: bool | Any = False,
     desc: str = "",
     **env_kwargs: Any,
 ) -> tuple[dict[str, Any], dict[str, list]]:
@@ -101,17 +100,24 @@ def evaluate_episodes(
 
     ``evaluate`` reports medians and rates only; the intervals need every episode, so each one
     is its own one-episode ``evaluate`` call (episode i is ``reset(seed=seed + i)`` either way,
-    so these are exactly the episodes ``evaluate(..., episodes, seed)`` runs).
+    so these are exactly the episodes ``evaluate(..., episodes, seed)`` runs). ``progress``:
+    True for a bar of its own, or a tqdm bar to advance by one per episode.
     """
+    from tqdm import tqdm
+
     from touchloc.training.evaluate import evaluate
 
     per: dict[str, list] = {m[1]: [] for m in METRICS}
-    from tqdm import tqdm
-
-    for i in tqdm(range(int(episodes)), desc=desc, disable=not progress, file=sys.stderr):
+    own = progress is True
+    bar = tqdm(total=int(episodes), desc=desc, file=sys.stderr) if own else progress or None
+    for i in range(int(episodes)):
         res = evaluate(env_id, agent, 1, seed + i, progress=False, **env_kwargs)
         for key, value in _episode_values(res).items():
             per[key].append(value)
+        if bar is not None:
+            bar.update(1)
+    if own:
+        bar.close()
     return {"episodes": int(episodes)}, per
 
 
@@ -172,7 +178,7 @@ def _cache_key(kind: str, name: str, agent: Any, loc: str, episodes: int, seed: 
 
 def compare(
     env_id: str,
-    episodes: int = 100,
+    episodes: int = 20,
     seed: int = 0,
     baselines: Sequence[str] | None = None,
     policies: Sequence[str] | None = None,
@@ -183,25 +189,37 @@ def compare(
     """Evaluate every agent under every localization; one summarized row each.
 
     ``cache``: a JSON file of per-episode results keyed by agent, mode, episodes and seed, so a
-    re-run only evaluates what is new (a retrained policy file counts as new).
+    re-run only evaluates what is new (a retrained policy file counts as new). ``progress``:
+    one bar over every episode to run.
     """
+    from tqdm import tqdm
+
+    if int(episodes) < 1:
+        raise ValueError(f"episodes must be at least 1, got {episodes}")
+    bad = [loc for loc in localizations if loc not in LOCALIZATIONS]
+    if bad:
+        raise ValueError(f"unknown localization(s) {bad}; choose from {list(LOCALIZATIONS)}")
     store: dict[str, dict[str, list]] = {}
     if cache is not None and Path(cache).is_file():
         store = json.loads(Path(cache).read_text())
     rows = []
     shapes = {loc: _obs_shape(env_id, loc) for loc in localizations}
-    todo = [(a, loc) for a in agents(env_id, baselines, policies) for loc in localizations]
-    for (kind, name, agent), loc in todo:
-        if kind == "policy":
-            want = tuple(agent.obs_shape)
-            if shapes[loc] != want:
-                print(f"compare: {name} cannot see localization={loc} "
-                      f"(obs {shapes[loc]} vs {want})", file=sys.stderr)
-                continue
-        key = _cache_key(kind, name, agent, loc, episodes, seed)
+    todo = []
+    for (kind, name, agent), loc in ((a, loc) for a in agents(env_id, baselines, policies)
+                                     for loc in localizations):
+        if kind == "policy" and shapes[loc] != tuple(agent.obs_shape):
+            print(f"compare: {name} cannot see localization={loc} "
+                  f"(obs {shapes[loc]} vs {tuple(agent.obs_shape)})", file=sys.stderr)
+            continue
+        todo.append(((kind, name, agent), loc, _cache_key(kind, name, agent, loc, episodes, seed)))
+    runs = len({key for *_, key in todo if key not in store})
+    bar = tqdm(total=runs * int(episodes), desc=f"compare {env_id}", unit="episode",
+               file=sys.stderr, disable=not progress)
+    for (kind, name, agent), loc, key in todo:
         if key not in store:
-            _, store[key] = evaluate_episodes(env_id, agent, episodes, seed, progress,
-                                              f"{name} localization={loc}", localization=loc)
+            bar.set_postfix_str(f"{name} localization={loc}")
+            _, store[key] = evaluate_episodes(env_id, agent, episodes, seed, bar,
+                                              localization=loc)
             if cache is not None:
                 Path(cache).write_text(json.dumps(store))
         trained = agent.env_kwargs.get("localization", "estimate") if kind == "policy" else ""
@@ -209,6 +227,7 @@ def compare(
                "episodes": int(episodes)}
         row.update(summarize(store[key]))
         rows.append(row)
+    bar.close()
     return rows
 
 
@@ -251,6 +270,23 @@ def to_csv(rows: list[dict[str, Any]]) -> str:
             line += [_round(r[column]), _round(lo), _round(hi), r[f"{column}_n"]]
         w.writerow(line)
     return buf.getvalue()
+
+
+def to_json(rows: list[dict[str, Any]]) -> str:
+    """The comparison as JSON: a missing estimate (NaN: no episode to take it over) is null."""
+    return json.dumps(_finite(rows), indent=1)
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_finite(v) for v in x]
+    if isinstance(x, float | np.floating):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
 
 
 def _round(x: float) -> float | str:
@@ -320,59 +356,3 @@ def plot_curves(run_dirs: Sequence[str | Path], path: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``touchloc compare``."""
-    parser.add_argument("--env", required=True)
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--policy", action="append", default=None,
-        help="policy (run dir, model.zip or shipped name); repeatable; default: the shipped ones",
-    )
-    parser.add_argument("--baselines", default=None, help="comma list (default: all)")
-    parser.add_argument("--localizations", default=",".join(LOCALIZATIONS))
-    parser.add_argument("--out", default="compare", help="output directory")
-    parser.add_argument(
-        "--curves", nargs="+", default=None, metavar="RUN_DIR",
-        help="also plot these training runs' eval curves into curves-<Env>.png",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``touchloc compare``."""
-    from touchloc.training.config import env_short_name
-
-    baselines = None if args.baselines is None else [b for b in args.baselines.split(",") if b]
-    locs = [loc for loc in args.localizations.split(",") if loc]
-    bad = [loc for loc in locs if loc not in LOCALIZATIONS]
-    if bad:
-        print(f"touchloc compare: unknown localization(s) {bad}; choose from {LOCALIZATIONS}",
-              file=sys.stderr)
-        return 2
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"compare-{env_short_name(args.env)}"
-    rows = compare(args.env, args.episodes, args.seed, baselines, args.policy, locs,
-                   cache=stem.with_suffix(".cache.json"))
-    md = markdown(rows, args.env, args.episodes, args.seed)
-    stem.with_suffix(".md").write_text(md)
-    stem.with_suffix(".csv").write_text(to_csv(rows))
-    stem.with_suffix(".json").write_text(json.dumps(rows, indent=1, default=float))
-    plot(rows, args.env, stem.with_suffix(".png"))
-    if args.curves:
-        plot_curves(args.curves, out / f"curves-{env_short_name(args.env)}.png")
-    print(md)
-    print(f"wrote {stem}.md, .csv, .json, .png")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m touchloc.training.compare")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

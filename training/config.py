@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -25,11 +25,116 @@ ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper")
 # set by the trainer itself, so a config must not carry them
 RESERVED = ("env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 # what a run directory's config.yaml records beside the config; ignored when it is read back
-RUN_KEYS = ("algo", "env", "seed", "env_kwargs", "n_timesteps_run")
+RUN_KEYS = ("algo", "env", "seed", "env_kwargs", "n_timesteps_requested", "n_timesteps_run")
 
 
 class ConfigError(ValueError):
     """A config that cannot be used: unknown algo, unknown key, bad value."""
+
+
+LOCALIZATIONS = ("estimate", "oracle", "none")
+
+
+class ImitationError(ConfigError):
+    """A bad ``imitation:`` section: unknown key, unknown teacher, bad value."""
+
+
+@dataclass
+class ImitationConfig:
+    """The ``imitation:`` section of a training config (every key optional but ``teacher``)."""
+
+    teacher: str = "retreat_localized"
+    # what the teacher observes: None = the training env's observation; "oracle" etc.: a
+    # privileged teacher fed by a shadow env with that localization, stepped in lockstep
+    teacher_localization: str | None = None
+    episodes: int = 50  # teacher demonstrations
+    epochs: int = 30  # BC epochs over the data set (each round)
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    success_only: bool = False  # BC on successful teacher episodes only (DAgger labels all)
+    dagger_rounds: int = 0
+    dagger_episodes: int = 20  # per round
+    dagger_beta: float = 0.5  # teacher-action probability in round k: dagger_beta ** k
+    value_epochs: int = 10  # 0: leave the value net untrained
+    log_std_init_after: float = -1.5  # log std of the Gaussian when PPO starts
+    eval_episodes: int = 20  # student check after BC (0 skips it)
+    workers: int = 0  # processes for the rollouts; 0: the run's n_envs
+    finetune: dict[str, Any] = field(default_factory=dict)  # algo keys for PPO after BC
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def teacher_names() -> list[str]:
+    from touchloc.training.baselines import BASELINES
+
+    return sorted(BASELINES)
+
+
+def parse_config(raw: Any, where: str = "<config>") -> ImitationConfig | None:
+    """Validate an ``imitation:`` mapping; ``None``/``False`` -> no imitation.
+
+    Unknown keys, an unknown teacher and out-of-range values raise :class:`ImitationError`
+    naming them. (``finetune`` keys are validated against the algorithm by the caller.)
+    """
+    if raw is None or raw is False:
+        return None
+    if isinstance(raw, ImitationConfig):
+        return raw
+    if not isinstance(raw, Mapping):
+        raise ImitationError(f"{where}: imitation must be a mapping, got {raw!r}")
+    valid = [f.name for f in fields(ImitationConfig)]
+    unknown = [k for k in raw if k not in valid]
+    if unknown:
+        raise ImitationError(
+            f"{where}: unknown imitation key(s) {', '.join(map(repr, unknown))}; "
+            f"valid keys: {', '.join(valid)}"
+        )
+    cfg = ImitationConfig()
+    for f in fields(ImitationConfig):
+        if f.name not in raw:
+            continue
+        value = raw[f.name]
+        try:
+            if f.name == "teacher":
+                value = str(value)
+            elif f.name == "teacher_localization":
+                if value is not None and value not in LOCALIZATIONS:
+                    raise ValueError(f"null or one of {', '.join(LOCALIZATIONS)}")
+            elif f.name == "finetune":
+                if value is None:
+                    value = {}
+                if not isinstance(value, Mapping):
+                    raise TypeError("a mapping of algorithm keys")
+                value = dict(value)
+            elif f.name == "success_only":
+                if not isinstance(value, bool):
+                    raise TypeError("true or false")
+            elif isinstance(f.default, int):
+                if isinstance(value, bool) or float(value) != int(float(value)):
+                    raise TypeError("an integer")
+                value = int(float(value))
+            else:
+                value = float(value)
+        except (TypeError, ValueError) as exc:
+            raise ImitationError(f"{where}: imitation.{f.name}={value!r}: expected {exc}") from None
+        setattr(cfg, f.name, value)
+    names = teacher_names()
+    if cfg.teacher not in names:
+        raise ImitationError(
+            f"{where}: unknown imitation teacher {cfg.teacher!r}; teachers are {', '.join(names)}"
+        )
+    for key in ("episodes", "epochs", "batch_size"):
+        if getattr(cfg, key) < 1:
+            raise ImitationError(f"{where}: imitation.{key} must be positive")
+    for key in ("dagger_rounds", "dagger_episodes", "value_epochs", "eval_episodes", "workers"):
+        if getattr(cfg, key) < 0:
+            raise ImitationError(f"{where}: imitation.{key} must be >= 0")
+    if not 0.0 <= cfg.dagger_beta <= 1.0:
+        raise ImitationError(f"{where}: imitation.dagger_beta must be in [0, 1]")
+    if cfg.learning_rate <= 0:
+        raise ImitationError(f"{where}: imitation.learning_rate must be positive")
+    return cfg
 
 
 @dataclass
@@ -211,6 +316,17 @@ def check_wrapper_without_imitation(cfg: TrainConfig, env_id: str = "") -> None:
                           f"(the teacher would act on the unwrapped env){hint}")
 
 
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None,
+             wrappers: list | None = None, **_: Any):
+    """Create one env (with the config's ``env_wrapper`` s); module-level so ``SubprocVecEnv``
+    workers can unpickle it by reference."""
+    import gymnasium as gym
+
+    if env_id.startswith("touchloc/"):
+        import touchloc.envs  # noqa: F401 - registers the ids (also inside worker processes)
+    return wrap(gym.make(env_id, **(env_kwargs or {})), wrappers or [])
+
+
 def _import_class(name: str) -> type:
     import importlib
 
@@ -250,10 +366,9 @@ def wrap(env: Any, wrappers: list[tuple[str, dict[str, Any]]]) -> Any:
 
 
 def parse_imitation(raw: Any, algo: str, path: str = "<config>",
-                    valid: list[str] | None = None):
-    """Validate an ``imitation:`` section (see :mod:`touchloc.training.imitation`)."""
-    from touchloc.training.imitation import parse_config
-
+                    valid: list[str] | None = None) -> ImitationConfig | None:
+    """Validate an ``imitation:`` section (see :mod:`touchloc.training.imitation`) for
+    ``algo``: :func:`parse_config`, and its ``finetune`` keys against the algorithm."""
     icfg = parse_config(raw, path)
     if icfg is None:
         return None

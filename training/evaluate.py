@@ -1,4 +1,4 @@
-"""``touchloc evaluate``: run a policy or baseline for N seeded episodes, print and save metrics.
+"""Evaluation (``touchloc evaluate``): a policy or baseline over N seeded episodes, its metrics.
 
 Episode ``i`` is ``reset(seed=seed + i)``: the scenario is a function of that seed alone, so
 every policy and baseline meets the same obstacles. Metrics (ground truth from the simulator):
@@ -15,18 +15,15 @@ every policy and baseline meets the same obstacles. Metrics (ground truth from t
 - ``recontact_rate``: episodes with a contact after having separated.
 
 ``evaluate(env_id, policy, episodes, seed, **env_kwargs)`` takes anything with ``reset(info)``
-and ``act(obs)``, or a callable ``robot_info -> policy``; a ``--policy PATH`` for SB3 models
-only has to build such an object.
+and ``act(obs)``, or a callable ``robot_info -> policy``; an SB3 model only has to be wrapped
+in such an object (:class:`touchloc.training.policy.SB3Policy`).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -35,6 +32,7 @@ from tqdm import tqdm
 
 import touchloc.envs  # noqa: F401  (registers the ids)
 from touchloc.envs import ENV_IDS
+from touchloc.training.policy import check_observation_shape
 
 
 def _median(x: list[float]) -> float | None:
@@ -64,8 +62,10 @@ def evaluate(
     try:
         if not hasattr(policy, "act"):
             policy = policy(env.unwrapped.robot_info)
-        elif hasattr(policy, "bind"):
-            policy.bind(env.unwrapped.robot_info)
+        else:
+            check_observation_shape(policy, env)
+            if hasattr(policy, "bind"):
+                policy.bind(env.unwrapped.robot_info)
         rows = []
         t0 = time.perf_counter()
         steps = 0
@@ -114,47 +114,3 @@ def baseline_factory(name: str) -> Callable:
     from touchloc.training.baselines import make_baseline
 
     return lambda robot: make_baseline(name, robot)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from touchloc.training.baselines import BASELINES
-
-    parser.add_argument("--env", required=True, help=f"env id, one of {list(ENV_IDS)}")
-    who = parser.add_mutually_exclusive_group(required=True)
-    who.add_argument("--baseline", choices=sorted(BASELINES))
-    who.add_argument("--policy", default=None,
-                     help="a trained SB3 policy: run dir, model.zip, shipped name or env id "
-                          "(see touchloc.training.policy)")
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
-    parser.add_argument("--localization", choices=["estimate", "oracle", "none"], default=None,
-                        help="override the env's localization (default: what the baseline "
-                             "is meant for)")
-    parser.add_argument("--json", type=Path, default=None, help="write the metrics here")
-    parser.add_argument("--no-progress", action="store_true")
-
-
-def run(args: argparse.Namespace) -> int:
-    from touchloc.training.baselines import BASELINES
-
-    if args.env not in ENV_IDS:
-        print(f"unknown env id {args.env!r}; ids are {list(ENV_IDS)}", file=sys.stderr)
-        return 2
-    if args.policy is not None:
-        from touchloc.training.policy import SB3Policy
-
-        policy = SB3Policy(args.policy)
-        # default: the sensing the policy was trained with
-        loc = args.localization or policy.env_kwargs.get("localization", "estimate")
-        res = evaluate(args.env, policy, args.episodes, args.seed,
-                       progress=not args.no_progress, name=policy.name, localization=loc)
-    else:
-        loc = args.localization or BASELINES[args.baseline].localization
-        res = evaluate(args.env, baseline_factory(args.baseline), args.episodes, args.seed,
-                       progress=not args.no_progress, name=args.baseline, localization=loc)
-    text = json.dumps(res, indent=2)
-    print(text)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n")
-    return 0

@@ -28,8 +28,8 @@ policy of a PPO run:
    deterministic) before PPO starts.
 
 The configuration is the ``imitation:`` section of a training config (see
-:func:`parse_config`); ``finetune`` holds algorithm keys (e.g. a smaller ``learning_rate`` or
-``clip_range``) applied to PPO only when imitation is on.
+:func:`touchloc.training.config.parse_config`); ``finetune`` holds algorithm keys (e.g. a
+smaller ``learning_rate`` or ``clip_range``) applied to PPO only when imitation is on.
 
 torch and stable-baselines3 are imported inside the functions.
 """
@@ -37,119 +37,14 @@ torch and stable-baselines3 are imported inside the functions.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
-from touchloc.training.config import ConfigError
+from touchloc.training.config import ImitationConfig, make_env
 
-LOCALIZATIONS = ("estimate", "oracle", "none")
 SEED_OFFSET = 20_000  # demo and DAgger episode seeds: seed + SEED_OFFSET + i
 STUDENT_SEED_OFFSET = 30_000  # the student's check after BC
-
-
-class ImitationError(ConfigError):
-    """A bad ``imitation:`` section: unknown key, unknown teacher, bad value."""
-
-
-@dataclass
-class ImitationConfig:
-    """The ``imitation:`` section of a training config (every key optional but ``teacher``)."""
-
-    teacher: str = "retreat_localized"
-    # what the teacher observes: None = the training env's observation; "oracle" etc.: a
-    # privileged teacher fed by a shadow env with that localization, stepped in lockstep
-    teacher_localization: str | None = None
-    episodes: int = 50  # teacher demonstrations
-    epochs: int = 30  # BC epochs over the data set (each round)
-    batch_size: int = 256
-    learning_rate: float = 1e-3
-    success_only: bool = False  # BC on successful teacher episodes only (DAgger labels all)
-    dagger_rounds: int = 0
-    dagger_episodes: int = 20  # per round
-    dagger_beta: float = 0.5  # teacher-action probability in round k: dagger_beta ** k
-    value_epochs: int = 10  # 0: leave the value net untrained
-    log_std_init_after: float = -1.5  # log std of the Gaussian when PPO starts
-    eval_episodes: int = 20  # student check after BC (0 skips it)
-    workers: int = 0  # processes for the rollouts; 0: the run's n_envs
-    finetune: dict[str, Any] = field(default_factory=dict)  # algo keys for PPO after BC
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def teacher_names() -> list[str]:
-    from touchloc.training.baselines import BASELINES
-
-    return sorted(BASELINES)
-
-
-def parse_config(raw: Any, where: str = "<config>") -> ImitationConfig | None:
-    """Validate an ``imitation:`` mapping; ``None``/``False`` -> no imitation.
-
-    Unknown keys, an unknown teacher and out-of-range values raise :class:`ImitationError`
-    naming them. (``finetune`` keys are validated against the algorithm by the caller.)
-    """
-    if raw is None or raw is False:
-        return None
-    if isinstance(raw, ImitationConfig):
-        return raw
-    if not isinstance(raw, Mapping):
-        raise ImitationError(f"{where}: imitation must be a mapping, got {raw!r}")
-    valid = [f.name for f in fields(ImitationConfig)]
-    unknown = [k for k in raw if k not in valid]
-    if unknown:
-        raise ImitationError(
-            f"{where}: unknown imitation key(s) {', '.join(map(repr, unknown))}; "
-            f"valid keys: {', '.join(valid)}"
-        )
-    cfg = ImitationConfig()
-    for f in fields(ImitationConfig):
-        if f.name not in raw:
-            continue
-        value = raw[f.name]
-        try:
-            if f.name == "teacher":
-                value = str(value)
-            elif f.name == "teacher_localization":
-                if value is not None and value not in LOCALIZATIONS:
-                    raise ValueError(f"null or one of {', '.join(LOCALIZATIONS)}")
-            elif f.name == "finetune":
-                if value is None:
-                    value = {}
-                if not isinstance(value, Mapping):
-                    raise TypeError("a mapping of algorithm keys")
-                value = dict(value)
-            elif f.name == "success_only":
-                if not isinstance(value, bool):
-                    raise TypeError("true or false")
-            elif isinstance(f.default, int):
-                if isinstance(value, bool) or float(value) != int(float(value)):
-                    raise TypeError("an integer")
-                value = int(float(value))
-            else:
-                value = float(value)
-        except (TypeError, ValueError) as exc:
-            raise ImitationError(f"{where}: imitation.{f.name}={value!r}: expected {exc}") from None
-        setattr(cfg, f.name, value)
-    names = teacher_names()
-    if cfg.teacher not in names:
-        raise ImitationError(
-            f"{where}: unknown imitation teacher {cfg.teacher!r}; teachers are {', '.join(names)}"
-        )
-    for key in ("episodes", "epochs", "batch_size"):
-        if getattr(cfg, key) < 1:
-            raise ImitationError(f"{where}: imitation.{key} must be positive")
-    for key in ("dagger_rounds", "dagger_episodes", "value_epochs", "eval_episodes", "workers"):
-        if getattr(cfg, key) < 0:
-            raise ImitationError(f"{where}: imitation.{key} must be >= 0")
-    if not 0.0 <= cfg.dagger_beta <= 1.0:
-        raise ImitationError(f"{where}: imitation.dagger_beta must be in [0, 1]")
-    if cfg.learning_rate <= 0:
-        raise ImitationError(f"{where}: imitation.learning_rate must be positive")
-    return cfg
 
 
 # -- rollouts ------------------------------------------------------------------------------------
@@ -227,7 +122,6 @@ def _run_episodes(env_id: str, env_kwargs: dict, teacher_name: str, seeds: list[
     import torch
 
     from touchloc.training.baselines import make_baseline
-    from touchloc.training.train import make_env
 
     torch.set_num_threads(1)
     env = make_env(env_id, env_kwargs)

@@ -218,3 +218,19 @@ def export_policy(run_dir: str | Path, dest: str | Path, best: bool = False) -> 
         if (run_dir / name).is_file():
             shutil.copyfile(run_dir / name, dest / name)
     return dest
+
+
+def check_observation_shape(policy: Any, env: Any) -> None:
+    """Raise a ValueError naming both shapes if ``policy`` (an :class:`SB3Policy`) acts on
+    observations of another shape than ``env``'s (e.g. a policy trained on another robot)."""
+    want = tuple(getattr(policy, "obs_shape", ()) or ())
+    have = tuple(env.observation_space.shape)
+    if want and want != have:
+        trained = getattr(policy, "env_id", None) or "another env"
+        kwargs = getattr(policy, "env_kwargs", None)
+        if kwargs:
+            trained += " (" + ", ".join(f"{k}={v}" for k, v in kwargs.items()) + ")"
+        spec = getattr(env, "spec", None)
+        raise ValueError(f"policy {getattr(policy, 'name', policy)!r} was trained on {trained} "
+                         f"with observations of shape {want}; {spec.id if spec else 'this env'} "
+                         f"gives {have}")

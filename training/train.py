@@ -1,4 +1,4 @@
-"""Train a recovery policy with stable-baselines3: ``touchloc train --env ID --algo ppo``.
+"""Train a recovery policy with stable-baselines3 (``touchloc train``).
 
 A run directory receives ``model.zip``, ``vecnormalize.pkl`` (observation statistics),
 ``config.yaml`` (the resolved config, seed and env kwargs), ``metrics.json``, ``evaluations.npz``,
@@ -11,12 +11,12 @@ core package never load them. Vectorized training uses ``SubprocVecEnv``; a scri
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,23 +27,12 @@ from touchloc.training import config as cfgmod
 LOCALIZATIONS = ("estimate", "oracle", "none")
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None,
-             wrappers: list | None = None, **_: Any):
-    """Create one env (with the config's ``env_wrapper`` s); module-level so ``SubprocVecEnv``
-    workers can unpickle it by reference."""
-    import gymnasium as gym
-
-    if env_id.startswith("touchloc/"):
-        import touchloc.envs  # noqa: F401 - registers the ids (also inside worker processes)
-    return cfgmod.wrap(gym.make(env_id, **(env_kwargs or {})), wrappers or [])
-
-
 def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: str | None,
              wrappers: list | None = None):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    factory = functools.partial(make_env, env_id, env_kwargs, wrappers)
+    factory = functools.partial(cfgmod.make_env, env_id, env_kwargs, wrappers)
     cls = SubprocVecEnv if n_envs > 1 else DummyVecEnv
     # the recovery envs report success in info: record it per training episode as well
     monitor = {"info_keywords": ("is_success",)} if env_id.startswith("touchloc/") else None
@@ -149,8 +138,14 @@ def train(
     progress: bool = True,
     verbose: int = 0,
     imitation: bool | str | dict[str, Any] | None = None,
+    log: Callable[[str], None] | None = None,
 ) -> Path:
     """Train ``algo`` on ``env_id`` and return the run directory.
+
+    ``timesteps`` (default: the config's ``n_timesteps``) is rounded up to whole rollouts
+    (PPO: ``n_steps * n_envs``; SAC: ``train_freq * n_envs`` steps), which is what SB3 runs;
+    the run's ``config.yaml`` records both (``n_timesteps_requested``, ``n_timesteps_run``) and
+    ``log`` (default: stderr) is told when they differ.
 
     ``config=True`` uses the shipped ``training/configs/<Env>-<algo>.yaml`` if there is one (SB3
     defaults otherwise), a path uses that file, ``None``/``False`` uses SB3 defaults.
@@ -182,7 +177,10 @@ def train(
             f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
         )
     n_envs = n_envs or cfg.n_envs
+    if timesteps is not None and int(timesteps) < 1:
+        raise cfgmod.ConfigError(f"timesteps must be at least 1, got {timesteps}")
     total = int(timesteps or cfg.n_timesteps)
+    log = log or (lambda m: print(m, file=sys.stderr, flush=True))
     env_kwargs = {"localization": localization} if localization else {}
     run_dir = Path(out) if out else default_run_dir(env_id, algo, seed, localization)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -201,11 +199,11 @@ def train(
         "env": env_id,
         "seed": seed,
         "env_kwargs": env_kwargs,
+        "n_timesteps_requested": total,
         "n_timesteps_run": total,
         **cfg.as_yaml_dict(),
         "n_envs": n_envs,
     }
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
 
     venv = _vec_env(env_id, n_envs, seed, env_kwargs, str(run_dir / "monitor"), cfg.env_wrapper)
     eval_env = _vec_env(env_id, 1, seed + 10_000, env_kwargs, None, cfg.env_wrapper)
@@ -237,6 +235,13 @@ def train(
             tensorboard_log=str(run_dir / "tb") if tb else None,
             **cfgmod.algo_kwargs(kwargs_cfg),
         )
+        step = rollout_size(model, n_envs)
+        if total % step:
+            rounded = -(-total // step) * step
+            log(f"touchloc train: {total} timesteps rounded up to {rounded}, whole rollouts of "
+                f"{step} steps ({n_envs} env(s))")
+            total = resolved["n_timesteps_run"] = rounded
+        (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
         opts = {
             "eval_freq": eval_freq,
             "eval_episodes": eval_episodes,
@@ -277,6 +282,15 @@ def train(
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     plot_learning_curve(run_dir)
     return run_dir
+
+
+def rollout_size(model: Any, n_envs: int) -> int:
+    """The env steps one collection round of ``model`` takes: SB3 learns in whole rounds."""
+    if hasattr(model, "n_steps"):  # on-policy: n_steps per env per rollout
+        return int(model.n_steps) * n_envs
+    freq = getattr(model, "train_freq", None)
+    unit = getattr(getattr(freq, "unit", None), "value", "step")
+    return int(getattr(freq, "frequency", 1)) * n_envs if unit == "step" else n_envs
 
 
 def _imitation_override(cfg: cfgmod.TrainConfig, imitation: Any, algo: str):
@@ -460,108 +474,3 @@ def plot_learning_curve(run_dir: str | Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def _parse_override(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    return key.strip(), yaml.safe_load(value)
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``touchloc train``."""
-    parser.add_argument("--env", required=True, help="env id, e.g. touchloc/PlanarArmRecovery-v0")
-    parser.add_argument("--algo", default="ppo", help="ppo or sac (default ppo)")
-    parser.add_argument(
-        "--config",
-        default=None,
-        help="YAML config (default: training/configs/<Env>-<algo>.yaml if shipped)",
-    )
-    parser.add_argument("--timesteps", type=int, default=None, help="override n_timesteps")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--out", default=None, help="run directory (default runs/<Env>-<algo>-s<seed>)"
-    )
-    parser.add_argument("--n-envs", type=int, default=None, help="parallel envs (override n_envs)")
-    parser.add_argument("--localization", choices=LOCALIZATIONS, default=None)
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        metavar="KEY=VALUE",
-        type=_parse_override,
-        action="append",
-        default=[],
-        help="override one config key (YAML value), e.g. --set learning_rate=1e-4",
-    )
-    parser.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evals")
-    parser.add_argument("--eval-episodes", type=int, default=20)
-    parser.add_argument("--checkpoint-freq", type=int, default=50_000, help="0 disables")
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--max-minutes", type=float, default=None,
-                        help="stop after this much wall time and save the run as usual")
-    parser.add_argument(
-        "--tensorboard",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="log to <run>/tb (default: if tensorboard is installed)",
-    )
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--imitation-teacher", metavar="NAME", default=None,
-                       help="behaviour-clone this scripted baseline before PPO (replaces the "
-                            "config's imitation teacher; the section's other keys or defaults)")
-    group.add_argument("--no-imitation", action="store_true",
-                       help="ignore the config's imitation section: PPO from scratch")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("-v", "--verbose", type=int, default=0)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``touchloc train``."""
-    try:
-        run_dir = train(
-            args.env,
-            args.algo,
-            config=args.config if args.config else True,
-            timesteps=args.timesteps,
-            seed=args.seed,
-            out=args.out,
-            n_envs=args.n_envs,
-            localization=args.localization,
-            overrides=dict(args.overrides),
-            eval_freq=args.eval_freq,
-            eval_episodes=args.eval_episodes,
-            checkpoint_freq=args.checkpoint_freq,
-            threads=args.threads,
-            max_minutes=args.max_minutes,
-            tensorboard=args.tensorboard,
-            progress=not args.no_progress,
-            verbose=args.verbose,
-            imitation=False if args.no_imitation else args.imitation_teacher,
-        )
-    except cfgmod.ConfigError as exc:
-        print(f"touchloc train: {exc}", file=sys.stderr)
-        return 2
-    metrics = json.loads((run_dir / "metrics.json").read_text())
-    summary = {k: metrics.get(k) for k in ("timesteps", "wall_time_s", "steps_per_s")}
-    if "imitation" in metrics:
-        im = metrics["imitation"]
-        summary["total_wall_time_s"] = metrics.get("total_wall_time_s")
-        for key in ("teacher_success_rate", "bc_loss", "student_success_rate"):
-            summary[f"imitation_{key}"] = im.get(key)
-    for key in ("final_eval_mean_reward", "final_eval_success_rate"):
-        if key in metrics:
-            summary[key] = metrics[key]
-    print(f"run directory: {run_dir}")
-    print(json.dumps(summary))
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m touchloc.training.train")
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":  # SubprocVecEnv re-imports this module in its workers
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""``touchloc bench mesh``: contact localization on mesh arms, per strategy.
+"""Contact localization on mesh arms, per strategy (``touchloc bench mesh``).
 
 Random single contacts (a body chosen uniformly, a face by area among its searchable faces, a
 uniform point on it, a force of 10–30 N uniform inside the friction cone, μ = 0.5, q uniform
@@ -30,10 +30,8 @@ its tail is the machine's.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,57 +44,61 @@ STRATS = ("hierarchical", "brute-force", "particle")
 CONTROL_MS = 2.0  # CPU time of the fixed control workload timed after each query
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="panda",
-                        help="panda | curved | kuka | path to a URDF (default panda)")
-    parser.add_argument("--surface", default="visual", choices=("visual", "collision"))
-    parser.add_argument("--noise", type=float, nargs="+", default=[0.01, 0.05, 0.2],
-                        help="torque noise std levels, N·m")
-    parser.add_argument("--trials", type=int, default=500, help="contacts per noise level")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--strategies", nargs="+", default=list(STRATS), choices=STRATS)
-    parser.add_argument("--brute-trials", type=int, default=None,
-                        help="brute force on only the first N trials per noise level")
-    parser.add_argument("--scaling", type=int, default=20,
-                        help="queries per size in the scaling table (0: skip it)")
-    parser.add_argument("--scaling-sizes", type=int, nargs="+", default=[1000, 10000, 100000])
-    parser.add_argument("--scaling-brute", type=int, default=5,
-                        help="brute-force queries per size in the scaling table (it is slow)")
-    parser.add_argument("--stream", type=int, default=10,
-                        help="particle filter: also report it after this many streamed "
-                             "samples of each contact (loc.update; 0: skip)")
-    parser.add_argument("--select", default=None, choices=("evidence", "residual"),
-                        help="localizer link choice (default: its own)")
-    parser.add_argument("--interleave", action="store_true",
-                        help="time the strategies interleaved per trial (as before: each "
-                             "query then runs after the others' cache traffic) instead of "
-                             "one pass per strategy over the same trials")
-    parser.add_argument("--passes", type=int, default=3,
-                        help="timing passes of the hierarchical search over the same trials: "
-                             "each query's latency is also reported as its least over the "
-                             "passes (the machine's interference removed, caches as cold as "
-                             "in the first pass); a fixed compiled workload timed beside "
-                             "every query shows that interference (1: first pass only)")
-    parser.add_argument("--json", type=Path, default=None)
-    parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"))
+@dataclass
+class MeshBench:
+    """Settings of one ``bench mesh`` run (the CLI's options, same names)."""
+
+    robot: str = "panda"  #: a name in BENCH_ROBOTS or the path of a URDF
+    surface: str = "visual"  #: "visual" | "collision"
+    noise: tuple[float, ...] = (0.01, 0.05, 0.2)  #: torque noise std levels, N·m
+    trials: int = 500  #: contacts per noise level
+    seed: int = 0
+    strategies: tuple[str, ...] = STRATS
+    brute_trials: int | None = None  #: brute force on only the first N trials per level
+    scaling: int = 20  #: queries per size in the scaling table (0: skip it)
+    scaling_sizes: tuple[int, ...] = (1000, 10000, 100000)  #: faces per link
+    scaling_brute: int = 5  #: brute-force queries per size in the scaling table
+    stream: int = 10  #: particle filter: also after this many streamed samples (0: skip)
+    select: str | None = None  #: the localizer's link choice (None: its own)
+    interleave: bool = False  #: time the strategies interleaved per trial
+    passes: int = 3  #: timing passes of the hierarchical search over the same trials
+    plot: str | Path | None = "bench_mesh_cdf.png"  #: PNG of the error CDF (None: none)
+
+    def __post_init__(self) -> None:
+        if self.surface not in ("visual", "collision"):
+            raise ValueError(f"surface must be 'visual' or 'collision', got {self.surface!r}")
+        bad = [s for s in self.strategies if s not in STRATS]
+        if bad:
+            raise ValueError(f"unknown strategies {bad}; choose from {list(STRATS)}")
+        if int(self.trials) < 1 or int(self.passes) < 1 or not self.noise:
+            raise ValueError("trials and passes must be at least 1, and noise non-empty")
+
+
+# The robots a bench knows by name: a shipped robot ("shipped:<name>") or a URDF inside
+# pybullet_data ("pybullet_data:<path>").
+BENCH_ROBOTS: dict[str, str] = {
+    "panda": "shipped:panda",
+    "curved": "shipped:curved",
+    "kuka": "pybullet_data:kuka_iiwa/model.urdf",
+}
 
 
 def robot_path(name: str) -> Path:
-    """URDF of a named robot (shipped meshes when present, else pybullet_data)."""
-    if name in ("panda", "curved"):
-        try:
-            from touchloc.meshes import urdf_path
+    """URDF of a robot named in :data:`BENCH_ROBOTS`, or ``name`` as the path of a URDF."""
+    where = BENCH_ROBOTS.get(name)
+    if where is None:
+        if Path(name).is_file():
+            return Path(name)
+        raise ValueError(f"unknown robot {name!r}: a name ({', '.join(BENCH_ROBOTS)}) or the "
+                         f"path of a URDF file")
+    kind, _, ref = where.partition(":")
+    if kind == "shipped":
+        from touchloc.meshes import urdf_path
 
-            return urdf_path(name)
-        except (FileNotFoundError, ValueError, ImportError):
-            if name == "curved":
-                raise
-    if name in ("panda", "kuka"):
-        import pybullet_data
+        return urdf_path(ref)
+    import pybullet_data
 
-        sub = "franka_panda/panda.urdf" if name == "panda" else "kuka_iiwa/model.urdf"
-        return Path(pybullet_data.getDataPath()) / sub
-    return Path(name)
+    return Path(pybullet_data.getDataPath()) / ref
 
 
 def limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
@@ -174,31 +176,31 @@ def subdivide_model(model: RobotModel, target: int) -> RobotModel:
     return replace(model, bodies=bodies)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(cfg: MeshBench) -> dict:
+    """Run the bench; returns its results as JSON data (see :func:`summarize` and
+    :func:`scaling` for the keys; ``"model"`` describes the robot and its preparation)."""
     from tqdm import tqdm
 
-    path = robot_path(args.robot)
-    print(f"touchloc bench mesh: robot {args.robot} ({path}), surface {args.surface}, "
-          f"seed {args.seed}, trials {args.trials}, noise {args.noise}")
-    model = RobotModel.from_urdf(path, surface=args.surface)
+    path = robot_path(cfg.robot)
+    model = RobotModel.from_urdf(path, surface=cfg.surface)
     t0 = time.perf_counter()
     locs = {}
-    kw = {"select": args.select} if args.select else {}
-    for s in args.strategies:
-        locs[s] = Localizer(model, friction=0.5, noise_std=args.noise[0], strategy=s, **kw)
-    print(f"  {model.n_faces} faces, {model.n_joints} joints; preparation (trees/hygiene, "
-          f"cached on disk) {time.perf_counter() - t0:.1f} s; dropped buried faces: "
-          f"{next(iter(locs.values())).index.dropped_buried}")
+    kw = {"select": cfg.select} if cfg.select else {}
+    for s in cfg.strategies:
+        locs[s] = Localizer(model, friction=0.5, noise_std=cfg.noise[0], strategy=s, **kw)
     ref = next(iter(locs.values()))
+    info = {"urdf": str(path), "faces": int(model.n_faces), "joints": int(model.n_joints),
+            "preparation_s": time.perf_counter() - t0,
+            "dropped_buried": int(ref.index.dropped_buried)}
     rows = []
     n_ctl = control_iterations(CONTROL_MS)
-    for sigma in args.noise:
-        rng = np.random.default_rng([args.seed, int(round(sigma * 1e6))])
-        for s in args.strategies:
+    for sigma in cfg.noise:
+        rng = np.random.default_rng([cfg.seed, int(round(sigma * 1e6))])
+        for s in cfg.strategies:
             locs[s] = Localizer(model, friction=0.5, noise_std=sigma, strategy=s, **kw)
             if s == "particle":
-                locs[s].particle_filter.rng = np.random.default_rng(args.seed)
-        contacts = sample_contacts(ref, args.trials, rng)
+                locs[s].particle_filter.rng = np.random.default_rng(cfg.seed)
+        contacts = sample_contacts(ref, cfg.trials, rng)
         # the trials: truth and noisy τ (the same random stream whatever the order of timing)
         trials = []
         for c in contacts:
@@ -209,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
                            int(ref.index.face_id[c["g"]]), truth_floor(model, c, k, tau, sigma)))
         # each strategy in a pass of its own (a robot runs one: brute force's sweeps over
         # every face would leave the hierarchical search cold caches), unless --interleave
-        passes = [list(locs)] if args.interleave else [[s] for s in locs]
+        passes = [list(locs)] if cfg.interleave else [[s] for s in locs]
         for names in passes:
             for s in names:  # compile and warm up outside the timed loop
                 c = contacts[0]
@@ -220,8 +222,8 @@ def run(args: argparse.Namespace) -> int:
                          disable=None)):
                 for s in names:
                     loc = locs[s]
-                    if s == "brute-force" and args.brute_trials is not None \
-                            and i >= args.brute_trials:
+                    if s == "brute-force" and cfg.brute_trials is not None \
+                            and i >= cfg.brute_trials:
                         continue
                     t, tc = time.perf_counter(), time.process_time()
                     est = loc.localize(c["q"], tau, force=True)
@@ -239,26 +241,26 @@ def run(args: argparse.Namespace) -> int:
                         r2_best=est.best.residual,
                         certified=est.stats.get("refine_certified", float("nan")),
                         ms_min=dt, cpu_min=dc, control=float("nan")))
-                    if s == "hierarchical" and args.passes > 1:
+                    if s == "hierarchical" and cfg.passes > 1:
                         # the same fixed work after every query, in the same conditions
                         tc = time.process_time()
                         _control_work(n_ctl)
                         rows[-1]["control"] = 1e3 * (time.process_time() - tc)
-                    if s == "particle" and args.stream > 0:
+                    if s == "particle" and cfg.stream > 0:
                         rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
-                                               args))
-            if names == ["hierarchical"] and args.passes > 1:
+                                               cfg))
+            if names == ["hierarchical"] and cfg.passes > 1:
                 retime(locs["hierarchical"], trials, [r for r in rows if r["sigma"] == sigma
                                                       and r["strategy"] == "hierarchical"],
-                       args.passes - 1, f"sigma={sigma} timing passes")
-    res = report(args, rows, model, ref)
-    if args.scaling > 0:
-        res["scaling"] = scaling(args, model if args.surface == "collision" else
+                       cfg.passes - 1, f"sigma={sigma} timing passes")
+    res = summarize(cfg, rows, ref)
+    res["model"] = info
+    if cfg.plot is not None:
+        plot(cfg, rows, list(res["links_order"]), res["main_sigma"], cfg.plot)
+    if cfg.scaling > 0:
+        res["scaling"] = scaling(cfg, model if cfg.surface == "collision" else
                                  RobotModel.from_urdf(path, surface="collision"))
-    if args.json:
-        args.json.write_text(json.dumps(res, indent=1))
-        print(f"wrote {args.json}")
-    return 0
+    return res
 
 
 @njit(cache=True)
@@ -300,40 +302,61 @@ def retime(loc: Localizer, trials: list, rows: list[dict], passes: int, desc: st
 
 
 def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma: float,
-               trial: int, link: str, body: str, face: int, args) -> dict:
-    """The particle filter fed ``args.stream`` samples of one contact (same q, fresh noise
+               trial: int, link: str, body: str, face: int, cfg) -> dict:
+    """The particle filter fed ``cfg.stream`` samples of one contact (same q, fresh noise
     each, the first one the single-shot's τ's noise law) through ``loc.update``: accuracy of
     the last estimate, latency per sample (the cost of one update)."""
     n = loc.model.n_joints
-    rng = np.random.default_rng([args.seed, int(round(sigma * 1e6)), trial, 1])
+    rng = np.random.default_rng([cfg.seed, int(round(sigma * 1e6)), trial, 1])
     loc.reset()
     ms = cpu = 0.0
-    for _ in range(args.stream):
+    for _ in range(cfg.stream):
         tau = tau0 + rng.normal(scale=sigma, size=n)
         t, tc = time.perf_counter(), time.process_time()
         est = loc.update(c["q"], tau)
         ms += 1e3 * (time.perf_counter() - t)
         cpu += 1e3 * (time.process_time() - tc)
     loc.reset()
-    return dict(sigma=sigma, trial=trial, strategy=f"particle-stream{args.stream}", link=link,
+    return dict(sigma=sigma, trial=trial, strategy=f"particle-stream{cfg.stream}", link=link,
                 ok=est.best.link == link, ok_opt=est.best.link == link, beyond=False,
                 err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
                 cov=est.region.contains_face(body, face), size=est.region.count,
-                poss=est.region.possible, ms=ms / args.stream, cpu=cpu / args.stream,
+                poss=est.region.possible, ms=ms / cfg.stream, cpu=cpu / cfg.stream,
                 solves=est.stats["nnls_solves"], r2=est.best.residual,
-                ms_min=ms / args.stream, cpu_min=cpu / args.stream, control=float("nan"))
+                ms_min=ms / cfg.stream, cpu_min=cpu / cfg.stream, control=float("nan"))
 
 
-def report(args, rows, model, ref) -> dict:
-    res: dict = {"robot": args.robot, "seed": args.seed, "trials": args.trials,
-                 "noise": args.noise, "strategies": {}, "links": {}, "by_noise": {}}
+def _timing(R: list[dict]) -> dict:
+    ms = np.array([r["ms"] for r in R])
+    cpu = np.array([r["cpu"] for r in R])
+    sol = np.array([r["solves"] for r in R])
+    best = np.array([r["cpu_min"] for r in R])
+    return dict(latency_ms_median=float(np.median(ms)),
+                latency_ms_p99=float(np.percentile(ms, 99)),
+                cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),
+                cpu_ms_best_median=float(np.median(best)),
+                cpu_ms_best_p99=float(np.percentile(best, 99)),
+                solves_median=float(np.median(sol)), solves_p99=float(np.percentile(sol, 99)),
+                n=len(R))
+
+
+def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
+    """The bench's results from its per-query rows, as JSON data.
+
+    ``by_noise[sigma][strategy][link]``: accuracy per true link (and ``"all"``);
+    ``links``: those of the first strategy at the main noise level (0.05 if run, else the
+    first); ``strategies[strategy]``: latency, CPU time, NNLS solves (``by_noise`` per level,
+    ``control_*`` the fixed workload timed after each hierarchical query); with both
+    hierarchical and brute force, their agreement and time ratios.
+    """
+    res: dict = {"robot": cfg.robot, "seed": cfg.seed, "trials": cfg.trials,
+                 "noise": list(cfg.noise), "passes": cfg.passes, "strategies": {}, "links": {},
+                 "by_noise": {}}
     links = [str(x) for x in dict.fromkeys(ref._link_names)]
-    main_sigma = 0.05 if 0.05 in args.noise else args.noise[0]
+    main_sigma = 0.05 if 0.05 in cfg.noise else cfg.noise[0]
+    res["links_order"], res["main_sigma"] = links, main_sigma
     strats = list(dict.fromkeys(r["strategy"] for r in rows))
-    for sigma in args.noise:
-        print(f"\n== sigma = {sigma} N·m ==")
-        print(f"{'strategy':17s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'lost%':>6s} "
-              f"{'err50':>7s} {'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
+    for sigma in cfg.noise:
         by = res["by_noise"].setdefault(str(sigma), {})
         for s in strats:
             for lk in links:
@@ -351,110 +374,66 @@ def report(args, rows, model, ref) -> dict:
                          region_median=float(np.median([r["size"] for r in R])),
                          possible_median=float(np.median([r["poss"] for r in R])))
                 by.setdefault(s, {})[lk] = d
-                if s == args.strategies[0] and sigma == main_sigma:
+                if s == cfg.strategies[0] and sigma == main_sigma:
                     res["links"][lk] = d
-                print(f"{s:17s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
-                      f"{d['optimum_link_pct']:6.1f} {d['beyond_ranking_pct']:6.1f} "
-                      f"{d['err_mm_median']:7.1f} "
-                      f"{d['err_mm_p90']:7.1f} {d['coverage_pct']:6.1f} "
-                      f"{d['region_median']:7.0f} {d['possible_median']:7.0f}")
             R = [r for r in rows if r["sigma"] == sigma and r["strategy"] == s]
             if R:
-                tot = dict(correct_link_pct=_pct([r["ok"] for r in R]),
-                           optimum_link_pct=_pct([r["ok_opt"] for r in R]),
-                           beyond_ranking_pct=_pct([r["beyond"] for r in R]),
-                           coverage_pct=_pct([r["cov"] for r in R]))
-                by.setdefault(s, {})["all"] = tot
-                print(f"{s:17s} {'(all)':18s} {len(R):4d} {tot['correct_link_pct']:6.1f} "
-                      f"{tot['optimum_link_pct']:6.1f} {tot['beyond_ranking_pct']:6.1f} {'':7s} "
-                      f"{'':7s} {tot['coverage_pct']:6.1f}")
-    print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
-          f"cores are shared; best: each hierarchical query's least CPU time over "
-          f"{args.passes} passes, the others timed once) ==\n"
-          f"{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
-          f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'best50':>7s} {'best99':>7s} {'solves50':>9s} "
-          f"{'solves99':>9s}")
+                by.setdefault(s, {})["all"] = dict(
+                    n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
+                    optimum_link_pct=_pct([r["ok_opt"] for r in R]),
+                    beyond_ranking_pct=_pct([r["beyond"] for r in R]),
+                    coverage_pct=_pct([r["cov"] for r in R]))
     for s in strats:
         R = [r for r in rows if r["strategy"] == s]
-        ms = np.array([r["ms"] for r in R])
-        cpu = np.array([r["cpu"] for r in R])
-        sol = np.array([r["solves"] for r in R])
-        best = np.array([r["cpu_min"] for r in R])
-        d = dict(latency_ms_median=float(np.median(ms)),
-                 latency_ms_p99=float(np.percentile(ms, 99)),
-                 cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),
-                 cpu_ms_best_median=float(np.median(best)),
-                 cpu_ms_best_p99=float(np.percentile(best, 99)),
-                 solves_median=float(np.median(sol)), solves_p99=float(np.percentile(sol, 99)),
-                 n=len(R))
+        d = _timing(R)
         res["strategies"][s] = d
-        print(f"{s:17s} {len(R):5d} {d['latency_ms_median']:9.2f} {d['latency_ms_p99']:9.2f} "
-              f"{d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} {d['cpu_ms_best_median']:7.2f} "
-              f"{d['cpu_ms_best_p99']:7.2f} {d['solves_median']:9.0f} {d['solves_p99']:9.0f}")
-        for sigma in args.noise:
-            S = [r for r in R if r["sigma"] == sigma]
-            if len(args.noise) > 1 and S:
-                ms = np.array([r["ms"] for r in S])
-                cpu = np.array([r["cpu"] for r in S])
-                sol = np.array([r["solves"] for r in S])
-                best = np.array([r["cpu_min"] for r in S])
-                print(f"  sigma {sigma:<9g} {len(S):5d} {np.median(ms):9.2f} "
-                      f"{np.percentile(ms, 99):9.2f} {np.median(cpu):9.2f} "
-                      f"{np.percentile(cpu, 99):9.2f} {np.median(best):7.2f} "
-                      f"{np.percentile(best, 99):7.2f} {np.median(sol):9.0f} "
-                      f"{np.percentile(sol, 99):9.0f}")
+        if len(cfg.noise) > 1:
+            d["by_noise"] = {str(sigma): _timing(S) for sigma in cfg.noise
+                             if (S := [r for r in R if r["sigma"] == sigma])}
         ctl = np.array([r["control"] for r in R if r["control"] == r["control"]])
         if len(ctl):
             # the same fixed work every time: its tail is the machine's interference
             d["control_cpu_ms_median"] = float(np.median(ctl))
             d["control_cpu_ms_p99"] = float(np.percentile(ctl, 99))
             d["control_over_10ms"] = int((ctl > 10.0).sum())
+            d["control_n"] = len(ctl)
             first = np.array([r["cpu"] for r in R if r["control"] == r["control"]])
             d["over_10ms"] = int((first > 10.0).sum())
-            print(f"  control: {CONTROL_MS:g} ms of fixed work timed after each query: CPU median "
-                  f"{d['control_cpu_ms_median']:.2f} ms, p99 {d['control_cpu_ms_p99']:.2f} ms, "
-                  f"over 10 ms {d['control_over_10ms']} of {len(ctl)} (the queries' first "
-                  f"pass: {d['over_10ms']} of {len(first)})")
-    if "hierarchical" in args.strategies and "brute-force" in args.strategies:
+    if "hierarchical" in cfg.strategies and "brute-force" in cfg.strategies:
         H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == "hierarchical"}
         B = [r for r in rows if r["strategy"] == "brute-force"]
         agree = [abs(H[(b["sigma"], b["trial"])]["r2"] - b["r2"]) <= 1e-9 * max(1.0, b["r2"])
                  for b in B]
         res["agreement_pct"] = _pct(agree)
+        res["agreement_n"] = len(B)
         # the answer (best, after the single-point refinement): the same in both searches
         same = [abs(H[(b["sigma"], b["trial"])]["r2_best"] - b["r2_best"])
                 <= 1e-9 * max(1.0, b["r2_best"]) for b in B]
         res["answer_agreement_pct"] = _pct(same)
-        ratio = res["strategies"]["brute-force"]["latency_ms_median"] / \
-            res["strategies"]["hierarchical"]["latency_ms_median"]
-        sratio = res["strategies"]["brute-force"]["solves_median"] / \
-            res["strategies"]["hierarchical"]["solves_median"]
-        cratio = res["strategies"]["brute-force"]["cpu_ms_median"] / \
-            res["strategies"]["hierarchical"]["cpu_ms_median"]
-        res["speedup_median"] = ratio
-        res["cpu_speedup_median"] = cratio
-        res["solve_ratio_median"] = sratio
-        print(f"hierarchical = brute-force optimum (1e-9 rel) in {res['agreement_pct']:.2f} % of "
-              f"{len(B)} trials; median time ratio brute/hier {ratio:.1f}x (CPU {cratio:.1f}x), "
-              f"NNLS-solve ratio {sratio:.0f}x (same run); answers (est.best residual) "
-              f"equal in {res['answer_agreement_pct']:.2f} %")
+        st = res["strategies"]
+        res["speedup_median"] = (st["brute-force"]["latency_ms_median"]
+                                 / st["hierarchical"]["latency_ms_median"])
+        res["cpu_speedup_median"] = (st["brute-force"]["cpu_ms_median"]
+                                     / st["hierarchical"]["cpu_ms_median"])
+        res["solve_ratio_median"] = (st["brute-force"]["solves_median"]
+                                     / st["hierarchical"]["solves_median"])
         cert = [r["certified"] for r in rows if r["strategy"] == "hierarchical"
                 and r["certified"] == r["certified"]]
         if cert:
             res["refine_certified_pct"] = _pct(cert)
-            print(f"hierarchical: best single-point fit certified over every face in "
-                  f"{res['refine_certified_pct']:.1f} % of {len(cert)} trials")
-    plot(args, rows, links, main_sigma)
+            res["refine_certified_n"] = len(cert)
     return res
 
 
-def plot(args, rows, links, sigma) -> None:
+def plot(cfg: MeshBench, rows: list[dict], links: list[str], sigma: float,
+         path: str | Path) -> None:
+    """PNG of the position error's CDF per true link (first strategy, noise ``sigma``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    s = args.strategies[0]
+    s = cfg.strategies[0]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for lk in links:
         e = np.sort([r["err"] for r in rows if r["strategy"] == s and r["sigma"] == sigma
@@ -464,34 +443,33 @@ def plot(args, rows, links, sigma) -> None:
     ax.set_xscale("log")
     ax.set_xlabel("position error (mm)")
     ax.set_ylabel("fraction of trials")
-    ax.set_title(f"{args.robot}: {s}, sigma = {sigma} N·m")
+    ax.set_title(f"{cfg.robot}: {s}, sigma = {sigma} N·m")
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(args.plot, dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
-    print(f"wrote {args.plot}")
 
 
-def scaling(args, base: RobotModel) -> list[dict]:
+def scaling(cfg: MeshBench, base: RobotModel) -> list[dict]:
+    """Latency over ``base`` remeshed to each of ``cfg.scaling_sizes`` faces per link
+    (hygiene off, sigma 0.05): one dict per size and strategy."""
+    from tqdm import tqdm
+
     out = []
-    print(f"\n== scaling (collision meshes subdivided; hygiene off; {args.scaling} queries, "
-          f"{args.scaling_brute} for brute force; sigma 0.05) ==\n{'faces/link':>10s} "
-          f"{'strategy':13s} {'lat50 ms':>9s} {'cpu50 ms':>9s} {'solves50':>9s} {'prep s':>7s}",
-          flush=True)
-    for target in args.scaling_sizes:
+    for target in tqdm(cfg.scaling_sizes, desc="scaling", leave=False, disable=None):
         m = subdivide_model(base, target)
         per_link = int(np.median([b.n_faces for b in m.bodies]))
-        rng = np.random.default_rng([args.seed, target])
+        rng = np.random.default_rng([cfg.seed, target])
         locs, prep = {}, {}
-        for s in args.strategies:
+        for s in cfg.strategies:
             if s == "particle":
                 continue  # a baseline of its own; its cost does not scale with faces
             t0 = time.perf_counter()
             locs[s] = Localizer(m, noise_std=0.05, strategy=s, hygiene=False)
             prep[s] = time.perf_counter() - t0
         ref = next(iter(locs.values()))
-        cs = sample_contacts(ref, args.scaling, rng)
+        cs = sample_contacts(ref, cfg.scaling, rng)
         for loc in locs.values():
             c = cs[0]
             loc.localize(c["q"], truth_tau(m, c, int(ref.index.bodies[c["bi"]]))[0], force=True)
@@ -499,7 +477,7 @@ def scaling(args, base: RobotModel) -> list[dict]:
                 + rng.normal(scale=0.05, size=m.n_joints) for c in cs]
         for s, loc in locs.items():
             ms, cpu, sol = [], [], []
-            n_q = args.scaling_brute if s == "brute-force" else len(cs)
+            n_q = cfg.scaling_brute if s == "brute-force" else len(cs)
             for c, tau in list(zip(cs, taus))[:n_q]:
                 t, tc = time.perf_counter(), time.process_time()
                 est = loc.localize(c["q"], tau, force=True)
@@ -511,14 +489,4 @@ def scaling(args, base: RobotModel) -> list[dict]:
                      solves_median=float(np.median(sol)), queries=len(ms),
                      preparation_s=prep[s])
             out.append(d)
-            print(f"{per_link:10d} {s:13s} {d['latency_ms_median']:9.2f} "
-                  f"{d['cpu_ms_median']:9.2f} {d['solves_median']:9.0f} {prep[s]:7.1f}",
-                  flush=True)
-    for s in dict.fromkeys(d["strategy"] for d in out):
-        S = [d for d in out if d["strategy"] == s]
-        if len(S) > 1:
-            print(f"{s}: latency growth {S[0]['faces']} -> {S[-1]['faces']} faces/link: "
-                  f"{S[-1]['latency_ms_median'] / S[0]['latency_ms_median']:.1f}x wall, "
-                  f"{S[-1]['cpu_ms_median'] / S[0]['cpu_ms_median']:.1f}x CPU, "
-                  f"{S[-1]['solves_median'] / S[0]['solves_median']:.1f}x solves")
     return out

@@ -1,4 +1,5 @@
-"""End to end: simulated collisions, τ̂ from the momentum observer and sensor, localized.
+"""End to end (``touchloc bench e2e``): simulated collisions, τ̂ from the momentum observer
+and sensor, localized.
 
 Each trial puts a sphere on the path a chosen link sweeps between two random configurations,
 drives the arm into it under computed-torque control, and hands the sensor's reading of the
@@ -121,48 +122,27 @@ def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict
     return out
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--robot", default="curved", help="shipped robot name or URDF path")
-    p.add_argument("--links", nargs="+", default=["link5", "link6", "link7"],
-                   help="links to drive into obstacles")
-    p.add_argument("--trials", type=int, default=20, help="trials per link")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--preset", default="panda", help="sensor preset: ideal | panda")
-    p.add_argument("--surface", default="visual", help="localization surface: visual | collision")
-    p.add_argument("--strategy", default=None, help="localizer strategy (default: its own)")
-    p.add_argument("--json", default=None, help="write per-link results as JSON here")
-
-
-def run(args) -> int:
-    import json
-
+def run(robot: str = "curved", links: tuple[str, ...] = ("link5", "link6", "link7"),
+        trials: int = 20, seed: int = 0, preset: str = "panda", surface: str = "visual",
+        strategy: str | None = None, progress: bool = True) -> dict:
+    """``trials`` presses per link of ``robot`` (shipped name or URDF path), localized with
+    ``surface`` and ``strategy`` (None: the localizer's default); returns the settings and
+    :func:`summarize`'s table under ``"links"``."""
     from tqdm import tqdm
 
     from touchloc.envs.arm import resolve_urdf
     from touchloc.envs.observer import sensor_spec
     from touchloc.localize import Localizer, RobotModel
 
-    model = RobotModel.from_urdf(resolve_urdf(args.robot), surface=args.surface)
-    kw = {"strategy": args.strategy} if args.strategy else {}
-    loc = Localizer(model, friction=0.5, noise_std=sensor_spec(args.preset).noise_std, **kw)
-    rng = np.random.default_rng(args.seed)
-    print(f"touchloc bench e2e: {args.robot}, {args.surface} surface, sensor {args.preset}, "
-          f"{args.trials} trials per link, seed {args.seed}")
+    if int(trials) < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
+    model = RobotModel.from_urdf(resolve_urdf(robot), surface=surface)
+    kw = {"strategy": strategy} if strategy else {}
+    loc = Localizer(model, friction=0.5, noise_std=sensor_spec(preset).noise_std, **kw)
+    rng = np.random.default_rng(seed)
     results = []
-    for link in tqdm(args.links, desc="links", leave=False):
-        for _ in tqdm(range(args.trials), desc=link, leave=False):
-            results.append(press_trial(args.robot, link, loc, rng, preset=args.preset))
-    table = summarize(results)
-    print(f"\n {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'within 2 cm %':>13s}"
-          f" {'median err mm':>13s} {'detected %':>10s} {'in region %':>11s}")
-    for link, r in table.items():
-        if link == "multi-link":
-            print(f" {link:14s} {r['trials']:6.0f}   (several links touched: not a single contact)")
-            continue
-        print(f" {link:14s} {r['trials']:6.0f} {r['correct_link_pct']:12.1f} "
-              f"{r['within_tol_pct']:13.1f} {r['err_mm_median']:13.1f} {r['detected_pct']:10.1f}"
-              f" {r['in_region_pct']:11.1f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"robot": args.robot, "seed": args.seed, "links": table}, f, indent=2)
-    return 0
+    for link in tqdm(links, desc="links", leave=False, disable=not progress):
+        for _ in tqdm(range(int(trials)), desc=link, leave=False, disable=not progress):
+            results.append(press_trial(robot, link, loc, rng, preset=preset))
+    return {"robot": str(robot), "seed": seed, "surface": surface, "preset": preset,
+            "links": summarize(results)}

@@ -1,4 +1,4 @@
-"""``touchloc bench sim``: physics rate, exact contact torques and the momentum observer.
+"""Physics rate, exact contact torques and the momentum observer.
 
 Rates are measured in one run on one machine and are meant to be compared as ratios.
 ``tau_exact_vs_jacobian_max_rel`` is the largest relative gap between ``Σ Jᵀ f`` from the
@@ -11,10 +11,8 @@ chosen sensor preset after the episode-start tare.
 
 from __future__ import annotations
 
-import argparse
-import json
 import time
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -29,52 +27,56 @@ from touchloc.envs.sim import Simulator
 APPROACH, HOLD = 0.5, 0.4  # s
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", default="panda", help="shipped robot name or URDF path")
-    parser.add_argument("--steps", type=int, default=3000, help="steps per rate measurement")
-    parser.add_argument("--fa-steps", type=int, default=10_000, help="free steps for false alarms")
-    parser.add_argument("--preset", default="panda", choices=sorted(PRESETS))
-    parser.add_argument("--gain", type=float, default=DEFAULT_GAIN, help="observer K_O, 1/s")
-    parser.add_argument("--false-alarm-rate", type=float, default=1e-6)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", type=Path, default=None, help="write the results here")
-
-
 def _rate(n: int, seconds: float) -> float:
     return n / seconds if seconds > 0 else float("inf")
 
 
-def run(args: argparse.Namespace) -> int:
-    print(
-        f"touchloc bench sim: robot={args.robot} seed={args.seed} preset={args.preset} "
-        f"K_O={args.gain}/s false_alarm_rate={args.false_alarm_rate}"
-    )
-    rng = np.random.default_rng(args.seed)
+@dataclass
+class SimBenchResult:
+    """``bench sim``'s measurements: ``values`` (the JSON record: rates in steps/s, the
+    largest gap between Σ Jᵀf and the dynamics residual, the observer's p95 relative error,
+    false alarms per 10k steps) and ``rows`` (label, formatted value) for a table."""
+
+    values: dict[str, float]
+    rows: list[tuple[str, str]]
+    seeds: dict[str, int] = field(default_factory=dict)
+
+
+def run(robot: str = "panda", steps: int = 3000, fa_steps: int = 10_000, preset: str = "panda",
+        gain: float = DEFAULT_GAIN, false_alarm_rate: float = 1e-6, seed: int = 0,
+        progress: bool = True) -> SimBenchResult:
+    """Measure physics rates, exact contact torques, the observer and false alarms (see the
+    module docstring) on ``robot`` (a shipped name or URDF path)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown sensor preset {preset!r}; presets are {sorted(PRESETS)}")
+    if steps < 1 or fa_steps < 1:
+        raise ValueError("steps and fa_steps must be at least 1")
+    rng = np.random.default_rng(seed)
     seeds = rng.integers(0, 2**31, size=3)
-    print(f"seeds: motion={seeds[0]} sensor={seeds[1]} false-alarm motion={seeds[2]}")
     out: dict[str, float] = {}
-    with Simulator() as sim, tqdm(total=5, desc="bench sim", unit="phase") as bar:
-        arm = Arm(sim, args.robot)
+    with Simulator() as sim, tqdm(total=5, desc="bench sim", unit="phase",
+                                  disable=not progress) as bar:
+        arm = Arm(sim, robot)
         links = [li for li in range(2, 7) if li < len(arm.link_names)]
 
         # 1. free motion, without and with the observer (same trajectory seed)
         for key, with_observer in (("steps_per_s_free", False), ("steps_per_s_observer", True)):
             arm.reset(arm.home)
-            observer = MomentumObserver(arm, args.gain) if with_observer else None
+            observer = MomentumObserver(arm, gain) if with_observer else None
             t0 = time.perf_counter()
-            for _ in random_motion(arm, args.steps, np.random.default_rng(seeds[0])):
+            for _ in random_motion(arm, steps, np.random.default_rng(seeds[0])):
                 if observer is not None:
                     observer.update()
-            out[key] = _rate(args.steps, time.perf_counter() - t0)
+            out[key] = _rate(steps, time.perf_counter() - t0)
             bar.update()
 
         # 2. presses on links 3..7: ground truth vs residual, observer vs ground truth
         rel_exact, rel_obs, t_contact, n_contact = [], [], 0.0, 0
         n_total = round((APPROACH + HOLD) / sim.timestep)
-        window = round(5.0 / args.gain / sim.timestep)
+        window = round(5.0 / gain / sim.timestep)
         for li in links:
             q0, q1, obstacle = press_scenario(arm, li)
-            observer = MomentumObserver(arm, args.gain)
+            observer = MomentumObserver(arm, gain)
             hold_start = round(APPROACH / sim.timestep)
             t_hold = time.perf_counter()
             for k in drive_into(arm, q0, q1, APPROACH, HOLD):
@@ -98,17 +100,17 @@ def run(args: argparse.Namespace) -> int:
         for _ in drive_into(arm, q0, q1, APPROACH, 0.0):
             pass
         t0 = time.perf_counter()
-        sim.step(args.steps)
+        sim.step(steps)
         n_pts = len(contacts(arm))
-        out["steps_per_s_contact"] = _rate(args.steps, time.perf_counter() - t0)
+        out["steps_per_s_contact"] = _rate(steps, time.perf_counter() - t0)
         sim.remove_body(obstacle.name)
         bar.update()
 
         # 3. false alarms in free random motion with the sensor model
         arm.reset(arm.home)
-        observer = MomentumObserver(arm, args.gain)
+        observer = MomentumObserver(arm, gain)
         sensor = TorqueSensor(
-            arm.dof, args.preset, rng=np.random.default_rng(seeds[1]), dt=sim.timestep
+            arm.dof, preset, rng=np.random.default_rng(seeds[1]), dt=sim.timestep
         )
         while not sensor.ready:
             sim.step()
@@ -117,18 +119,18 @@ def run(args: argparse.Namespace) -> int:
 
         alarms = 0
         motion = random_motion(
-            arm, args.fa_steps, np.random.default_rng(seeds[2]), segment=1.0, reach=0.5
+            arm, fa_steps, np.random.default_rng(seeds[2]), segment=1.0, reach=0.5
         )
         for _ in motion:
             hit, _, _ = detect(
-                sensor.read(observer.update()), sensor.noise_std, args.false_alarm_rate
+                sensor.read(observer.update()), sensor.noise_std, false_alarm_rate
             )
             alarms += hit
         bar.update()
 
     out["tau_exact_vs_jacobian_max_rel"] = float(np.max(rel_exact))
     out["observer_rel_error_p95"] = float(np.percentile(rel_obs, 95))
-    out["false_alarms_per_10k_steps"] = alarms * 10_000 / args.fa_steps
+    out["false_alarms_per_10k_steps"] = alarms * 10_000 / fa_steps
     rows = [
         ("physics steps/s, free motion (controller)", f"{out['steps_per_s_free']:,.0f}"),
         (f"physics steps/s, in contact ({n_pts} pts)", f"{out['steps_per_s_contact']:,.0f}"),
@@ -147,11 +149,5 @@ def run(args: argparse.Namespace) -> int:
             f"{out['false_alarms_per_10k_steps']:.1f}",
         ),
     ]
-    width = max(len(r[0]) for r in rows)
-    print()
-    for name, value in rows:
-        print(f"{name:<{width}}  {value:>10}")
-    if args.json is not None:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
-        print(f"\nwrote {args.json}")
-    return 0
+    names = ("motion", "sensor", "false-alarm motion")
+    return SimBenchResult(out, rows, {k: int(v) for k, v in zip(names, seeds)})

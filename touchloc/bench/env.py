@@ -1,4 +1,4 @@
-"""``touchloc bench env``: environment steps per second per id and localization mode.
+"""Environment steps per second per id and localization mode.
 
 Each row runs ``--steps`` env steps of a fixed scripted policy (``retreat_localized``, so the
 contact phases that trigger the localizer are included) from seeded resets; ``steps/s`` counts
@@ -9,19 +9,19 @@ sensor tare and the nominal motion up to detection). One process, one core.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import gymnasium as gym
 
 from touchloc.envs import ENV_IDS
+from touchloc.training.baselines import make_baseline
 
 MODES = ("none", "estimate", "oracle")
 
 
 def bench(env_id: str, localization: str, steps: int, seed: int) -> dict[str, float]:
-    from touchloc.training.baselines import make_baseline
-
+    """One row: ``steps`` steps of ``retreat_localized`` on ``env_id`` (see the module
+    docstring for the columns)."""
     env = gym.make(env_id, localization=localization)
     policy = make_baseline("retreat_localized", env.unwrapped.robot_info)
     t_step = t_reset = c_step = 0.0
@@ -51,29 +51,17 @@ def bench(env_id: str, localization: str, steps: int, seed: int) -> dict[str, fl
             "detected_frac": contact_steps / n}
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", action="append", choices=list(ENV_IDS), default=None,
-                        help="id to bench (repeatable; default all)")
-    parser.add_argument("--localization", action="append", choices=list(MODES), default=None)
-    parser.add_argument("--steps", type=int, default=1000, help="env steps per row")
-    parser.add_argument("--seed", type=int, default=0)
-
-
-def run(args: argparse.Namespace) -> int:
-    ids = args.env or list(ENV_IDS)
-    modes = args.localization or list(MODES)
-    print(f"touchloc bench env: {args.steps} steps per row, seed {args.seed}, "
-          f"policy retreat_localized, one process")
-    head = f"{'env':32s} {'localization':>12s} {'steps/s':>9s} {'cpu steps/s':>11s} " \
-           f"{'with resets':>11s} " \
-           f"{'ms/step':>8s} {'episodes':>8s} {'detected':>8s}"
-    print(head)
-    print("-" * len(head))
-    for env_id in ids:
-        for mode in modes:
-            r = bench(env_id, mode, args.steps, args.seed)
-            print(f"{env_id:32s} {mode:>12s} {r['steps_per_s']:9.0f} "
-                  f"{r['cpu_steps_per_s']:11.0f} {r['with_resets']:11.0f} "
-                  f"{r['ms_per_step']:8.2f} {r['episodes']:8d} {r['detected_frac']:8.1%}",
-                  flush=True)
-    return 0
+def run(ids: tuple[str, ...] | None = None, modes: tuple[str, ...] | None = None,
+        steps: int = 1000, seed: int = 0) -> list[dict]:
+    """:func:`bench` for every id and localization mode (None: all); one dict per row with
+    ``env`` and ``localization`` added."""
+    ids = tuple(ids or ENV_IDS)
+    modes = tuple(modes or MODES)
+    bad = [i for i in ids if i not in ENV_IDS] + [m for m in modes if m not in MODES]
+    if bad:
+        raise ValueError(f"unknown env id or localization {bad}; ids are {list(ENV_IDS)}, "
+                         f"localizations {list(MODES)}")
+    if int(steps) < 1:
+        raise ValueError(f"steps must be at least 1, got {steps}")
+    return [{"env": env_id, "localization": mode, **bench(env_id, mode, int(steps), seed)}
+            for env_id in ids for mode in modes]

@@ -1,4 +1,4 @@
-"""``touchloc bench paper``: the planar experiment of Ralph & Pai §4, Table 1 and Fig. 2.
+"""The planar experiment of Ralph & Pai §4, Table 1 and Fig. 2.
 
 A 1 N inward force hits a random feature among f3…f6 of the planar arm at a uniformly random
 position; q2, q3 are uniform in [0, 2π]; noise of fixed relative norm
@@ -16,8 +16,7 @@ Misclassification counts a wrong feature (or no admissible one); localization er
 
 from __future__ import annotations
 
-import argparse
-import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -143,79 +142,52 @@ def summarize(out: dict, L: float) -> dict:
     return s
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--trials", type=int, default=20000, help="trials per noise level")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise", type=float, nargs="+", default=list(NOISE_LEVELS),
-                   help="relative noise levels ||τ_d − τ_ideal|| / ||τ_d||")
-    p.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
-    p.add_argument("--plot", type=Path, default=Path("out/bench_paper_cdf.png"),
-                   help="PNG of the cumulative localization-error distribution (Fig. 2)")
+@dataclass
+class PaperResult:
+    """``bench paper``'s results: per noise level and mode, the summary of :func:`summarize`,
+    and the position errors of the correctly classified trials (fractions of the link length)."""
+
+    noise: list[float]
+    trials: int
+    seed: int
+    rows: list[dict]  # per noise level: {mode: summarize()'s dict}
+    errors: dict[str, list[np.ndarray]]  # mode -> per noise level, errors / L
+
+    def as_dict(self) -> dict:
+        """The results as JSON data, the paper's own figures beside them."""
+        return {
+            "noise": list(self.noise),
+            "trials": self.trials,
+            "seed": self.seed,
+            "modes": {m: {k: [r[m][k] for r in self.rows] for k in self.rows[0][m]}
+                      for m in MODES},
+            "paper": {"noise": list(NOISE_LEVELS), **PAPER},
+        }
 
 
-def _fmt(x) -> str:
-    return "    -" if x is None else f"{x:5.2f}" if x < 10 else f"{x:5.1f}"
-
-
-def run(args: argparse.Namespace) -> int:
+def run(trials: int = 20000, noise=NOISE_LEVELS, seed: int = 0, progress: bool = True,
+        plot: str | Path | None = None) -> PaperResult:
+    """Both modes at every relative noise level (level ``i`` seeded ``seed + i``); ``plot``:
+    write the cumulative error distribution (Fig. 2 analogue) there."""
     from tqdm import tqdm
 
-    if args.trials < 1:
-        raise SystemExit("--trials must be at least 1")
+    if int(trials) < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
     model, feats, L = planar_setup()
-    print(f"touchloc bench paper: planar arm, {args.trials} trials per level, seed {args.seed}")
     rows, errs = [], {m: [] for m in MODES}
-    for i, lvl in enumerate(tqdm(args.noise, desc="noise levels", leave=False)):
-        out = run_trials(args.trials, lvl, args.seed + i, model, feats, L)
+    for i, lvl in enumerate(tqdm(list(noise), desc="noise levels", leave=False,
+                                 disable=not progress)):
+        out = run_trials(int(trials), lvl, seed + i, model, feats, L)
         rows.append(summarize(out, L))
         for m in MODES:
             errs[m].append(out[m]["err"][out[m]["correct"]] / L)
-    paper_mis = dict(zip(NOISE_LEVELS, PAPER["misclassification_pct"]))
-    paper_w5 = dict(zip(NOISE_LEVELS, PAPER["within5_pct"]))
-    print()
-    print("                 misclassification %              within 5 % of L (correct only) %")
-    print(" noise    paper  ours:paper  ours:constrained    paper  ours:paper  ours:constrained")
-    for lvl, r in zip(args.noise, rows):
-        pm, pw = paper_mis.get(lvl), paper_w5.get(lvl)
-        print(
-            f" {lvl:5.2f}    {_fmt(pm)}       {_fmt(r['paper']['misclassification_pct'])}"
-            f"             {_fmt(r['constrained']['misclassification_pct'])}    {_fmt(pw)}"
-            f"       {_fmt(r['paper']['within5_pct'])}             "
-            f"{_fmt(r['constrained']['within5_pct'])}"
-        )
-    print()
-    print(" within 5 % of the true position (|d_est − d| ≤ 0.05 d), the paper's other reading:")
-    print(" noise  " + "  ".join(f"{m:>12s}" for m in MODES))
-    for lvl, r in zip(args.noise, rows):
-        print(f" {lvl:5.2f}  " + "  ".join(f"{r[m]['within5_of_true_pct']:12.1f}" for m in MODES))
-    print()
-    print(" where the misclassifications are (% of misclassified trials / % of all trials):")
-    print(" noise   within 0.1 L of a joint: paper  constrained   no admissible hypothesis: paper")
-    for lvl, r in zip(args.noise, rows):
-        near_paper = r["paper"]["misclassified_near_joint_pct"]
-        print(f" {lvl:5.2f}                         {near_paper:5.1f}"
-              f"        {r['constrained']['misclassified_near_joint_pct']:5.1f}"
-              f"                              {r['paper']['no_admissible_pct']:5.2f}")
-    _plot(args.plot, args.noise, errs)
-    print(f"\nplot: {args.plot}")
-    if args.json:
-        doc = {
-            "noise": list(args.noise),
-            "trials": args.trials,
-            "seed": args.seed,
-            "modes": {m: {k: [r[m][k] for r in rows] for k in rows[0][m]} for m in MODES},
-            "paper": {
-                "noise": list(NOISE_LEVELS),
-                **PAPER,
-            },
-        }
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(doc, indent=2))
-        print(f"json: {args.json}")
-    return 0
+    if plot is not None:
+        plot_cdf(plot, list(noise), errs)
+    return PaperResult(list(noise), int(trials), seed, rows, errs)
 
 
-def _plot(path: Path, levels, errs) -> None:
+def plot_cdf(path: str | Path, levels, errs) -> None:
+    """PNG of the cumulative localization error per mode, one curve per noise level."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -236,6 +208,7 @@ def _plot(path: Path, levels, errs) -> None:
     axes[-1].legend(title="relative noise", fontsize=8)
     fig.suptitle("Cumulative localization error (Ralph & Pai Fig. 2 analogue)")
     fig.tight_layout()
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

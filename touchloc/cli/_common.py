@@ -1,0 +1,88 @@
+"""What every command shares: the parser class, the misuse error, argument types and checks."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import NoReturn
+
+# The ids and baseline names shown in help texts. Importing touchloc.envs (PyBullet, numba) to
+# list them would cost seconds and print PyBullet's banner on every --help;
+# tests/test_cli.py checks these against touchloc.envs.ENV_IDS and training's BASELINES.
+ENV_IDS = ("touchloc/PlanarArmRecovery-v0", "touchloc/CurvedArmRecovery-v0",
+           "touchloc/PandaRecovery-v0")
+BASELINES = ("retreat_localized", "retreat_oracle", "reverse", "safe_position", "stop")
+LOCALIZATIONS = ("estimate", "oracle", "none")
+
+
+class UsageError(Exception):
+    """A command was given input it cannot use; the message names the problem (exit 2)."""
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except where there is none to show (None, a store_true flag)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        if action.default is None or action.default is False or not action.help:
+            return action.help or ""
+        return super()._get_help_string(action)
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (``prog: error: ...``) and exit 2."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
+def env_help(what: str = "env id") -> str:
+    return f"{what}: " + ", ".join(ENV_IDS)
+
+
+def check_env_id(env_id: str) -> str:
+    """``env_id`` if it is a registered touchloc id (registers them); else a UsageError that
+    lists the ids."""
+    import gymnasium as gym
+
+    import touchloc.envs
+
+    if env_id not in touchloc.envs.ENV_IDS and env_id not in gym.registry:
+        raise UsageError(f"unknown env id {env_id!r}; ids are "
+                         + ", ".join(touchloc.envs.ENV_IDS))
+    return env_id
+
+
+def write_text(path, text: str) -> None:
+    """Write ``text`` to ``path``, making its directory."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)

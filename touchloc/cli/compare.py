@@ -1,0 +1,70 @@
+"""``touchloc compare``: runs :func:`touchloc.training.compare.compare`, prints its markdown
+table and writes it as markdown, CSV, JSON and a bar plot."""
+
+from __future__ import annotations
+
+import argparse
+
+from touchloc.cli._common import (
+    BASELINES,
+    LOCALIZATIONS,
+    UsageError,
+    check_env_id,
+    env_help,
+    positive_int,
+)
+
+HELP = "compare baselines and policies under every localization mode"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, help=env_help())
+    parser.add_argument("--episodes", type=positive_int, default=20,
+                        help="episodes per row (each row runs the same seeds); the default "
+                             "takes minutes, the training README's tables use 100 (about half "
+                             "an hour)")
+    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
+    parser.add_argument(
+        "--policy", action="append", default=None,
+        help="policy (run dir, model.zip or shipped name); repeatable; default: the env's "
+             "shipped ones",
+    )
+    parser.add_argument("--baselines", default=None,
+                        help="comma list (default: all of " + ", ".join(BASELINES) + ")")
+    parser.add_argument("--localizations", default=",".join(LOCALIZATIONS),
+                        help="comma list of localization modes")
+    parser.add_argument("--out", default="compare", help="output directory")
+    parser.add_argument(
+        "--curves", nargs="+", default=None, metavar="RUN_DIR",
+        help="also plot these training runs' eval curves into curves-<Env>.png",
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    check_env_id(args.env)
+    baselines = None if args.baselines is None else [b for b in args.baselines.split(",") if b]
+    locs = [loc for loc in args.localizations.split(",") if loc]
+    bad = [loc for loc in locs if loc not in LOCALIZATIONS]
+    if bad or not locs:
+        raise UsageError(f"unknown localization(s) {bad}; choose from {', '.join(LOCALIZATIONS)}")
+    from touchloc.training import compare as cmp
+    from touchloc.training.config import env_short_name
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"compare-{env_short_name(args.env)}"
+    rows = cmp.compare(args.env, args.episodes, args.seed, baselines, args.policy, locs,
+                       progress=not args.no_progress, cache=stem.with_suffix(".cache.json"))
+    md = cmp.markdown(rows, args.env, args.episodes, args.seed)
+    stem.with_suffix(".md").write_text(md)
+    stem.with_suffix(".csv").write_text(cmp.to_csv(rows))
+    stem.with_suffix(".json").write_text(cmp.to_json(rows))
+    cmp.plot(rows, args.env, stem.with_suffix(".png"))
+    if args.curves:
+        cmp.plot_curves(args.curves, out / f"curves-{env_short_name(args.env)}.png")
+    print(md)
+    print(f"wrote {stem}.md, .csv, .json, .png")
+    return 0

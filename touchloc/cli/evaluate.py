@@ -1,0 +1,95 @@
+"""``touchloc evaluate``: prints :func:`touchloc.training.evaluate.evaluate`'s metrics as a
+table and writes them as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from touchloc.cli._common import (
+    BASELINES,
+    LOCALIZATIONS,
+    check_env_id,
+    env_help,
+    positive_int,
+    write_text,
+)
+
+HELP = "evaluate a policy or baseline on an env"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, help=env_help())
+    who = parser.add_mutually_exclusive_group(required=True)
+    who.add_argument("--baseline", choices=BASELINES, help="a scripted baseline")
+    who.add_argument("--policy", default=None,
+                     help="a trained SB3 policy: run dir, model.zip, shipped name or env id "
+                          "(its shipped policy), or an rl_zoo3 log directory")
+    parser.add_argument("--episodes", type=positive_int, default=200,
+                        help="episodes; episode i is reset(seed=seed + i)")
+    parser.add_argument("--seed", type=int, default=0, help="episode i uses seed + i")
+    parser.add_argument("--localization", choices=LOCALIZATIONS, default=None,
+                        help="override the env's localization (default: what the baseline "
+                             "is meant for, or what the policy was trained with)")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="write every metric and the per-episode outcomes here as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    check_env_id(args.env)
+    from touchloc.training.evaluate import baseline_factory, evaluate
+
+    if args.policy is not None:
+        from touchloc.training.policy import load_policy
+
+        policy = load_policy(args.policy)
+        # default: the sensing the policy was trained with
+        loc = args.localization or policy.env_kwargs.get("localization", "estimate")
+        res = evaluate(args.env, policy, args.episodes, args.seed,
+                       progress=not args.no_progress, name=policy.name, localization=loc)
+    else:
+        from touchloc.training.baselines import BASELINES as KNOWN
+
+        loc = args.localization or KNOWN[args.baseline].localization
+        res = evaluate(args.env, baseline_factory(args.baseline), args.episodes, args.seed,
+                       progress=not args.no_progress, name=args.baseline, localization=loc)
+    print(summary(res))
+    if args.json is not None:
+        write_text(args.json, json.dumps(res, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    else:
+        print("(--json PATH writes every metric and the per-episode outcomes)")
+    return 0
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:5.1f} %"
+
+
+def _num(x: float | None, unit: str, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}f} {unit}"
+
+
+def summary(res: dict) -> str:
+    """The metrics of one evaluation as a small table."""
+    n = res["episodes"]
+    loc = res.get("env_kwargs", {}).get("localization", "default")
+    wins = res["outcomes"].count("success")
+    lines = [
+        f"{res['env']}: {res['policy']} (localization {loc}), {n} episodes from seed "
+        f"{res['seed']}, {res['steps']} steps in {res['wall_s']:.1f} s",
+        f"  {'success rate':28s} {_pct(res['success_rate'])}  ({wins} of {n})",
+        f"  {'damage rate':28s} {_pct(res['damage_rate'])}",
+        f"  {'separation rate':28s} {_pct(res['separation_rate'])}  median time to separation "
+        f"{_num(res['time_to_separation_median'], 's')}",
+        f"  {'2 cm clearance rate':28s} {_pct(res['clear_rate'])}  median time to 2 cm "
+        f"{_num(res['time_to_clear_median'], 's')}",
+        f"  {'re-contact rate':28s} {_pct(res['recontact_rate'])}",
+        f"  {'peak force (median)':28s} {_num(res['peak_force_median'], 'N', 1)}",
+        "  success by target link:",
+    ]
+    for link, rate in res["success_by_link"].items():
+        lines.append(f"    {link:26s} {_pct(rate)}  ({res['episodes_by_link'][link]} episodes)")
+    return "\n".join(lines)
