@@ -169,3 +169,72 @@ def test_demo_detects_localizes_recovers_and_draws(tmp_path, capsys):
     link = true_line.split()[3]
     assert f"localized on {link}," in next(x for x in out.splitlines() if x.startswith("picture"))
     assert png.stat().st_size > 50_000
+
+
+ZOO_CONFIG = """!!python/object/apply:collections.OrderedDict
+- - - env_wrapper
+    - - touchloc.training.residual.ResidualWrapper:
+          base: retreat_localized
+          scale: 0.5
+  - - n_envs
+    - 2
+  - - normalize
+    - dict(norm_obs=True, norm_reward=True)
+  - - policy
+    - MlpPolicy
+"""
+ZOO_ARGS = """!!python/object/apply:collections.OrderedDict
+- - - algo
+    - ppo
+  - - env
+    - touchloc/PlanarArmRecovery-v0
+  - - env_kwargs
+    - null
+  - - gym_packages
+    - - touchloc.envs
+"""
+
+
+def test_evaluate_reads_an_rl_zoo3_run(tmp_path, capsys):
+    """An rl_zoo3 run directory (the layout ``python -m rl_zoo3.train -f logs`` writes: the
+    model beside a folder with config.yml, args.yml and vecnormalize.pkl) acts like the same
+    model trained by touchloc: same wrapper (obs (25,) + the planner's action), same statistics.
+    Built from the shipped residual policy, so rl_zoo3 need not be installed."""
+    import shutil
+
+    import gymnasium as gym
+    import numpy as np
+
+    pytest.importorskip("stable_baselines3")
+    from touchloc.training.policy import load_policy, policies_dir
+
+    shipped = policies_dir() / "PlanarArmRecovery-v0-ppo"
+    if not (shipped / "model.zip").is_file():
+        pytest.skip("no shipped planar policy")
+    env_id = "touchloc/PlanarArmRecovery-v0"
+    run = tmp_path / "logs" / "ppo" / "touchloc-PlanarArmRecovery-v0_1"
+    saved = run / "touchloc-PlanarArmRecovery-v0"
+    saved.mkdir(parents=True)
+    shutil.copyfile(shipped / "model.zip", run / "touchloc-PlanarArmRecovery-v0.zip")
+    shutil.copyfile(shipped / "vecnormalize.pkl", saved / "vecnormalize.pkl")
+    (saved / "config.yml").write_text(ZOO_CONFIG)
+    (saved / "args.yml").write_text(ZOO_ARGS)
+
+    zoo, ref = load_policy(run), load_policy(shipped)
+    assert zoo.env_id == env_id and zoo.obs_shape == ref.obs_shape == (25,)
+    env = gym.make(env_id)
+    try:
+        zoo.bind(env.unwrapped.robot_info)
+        ref.bind(env.unwrapped.robot_info)
+        obs, info = env.reset(seed=0)
+        zoo.reset(info)
+        ref.reset(info)
+        for _ in range(15):
+            a = ref.act(obs)
+            np.testing.assert_array_equal(zoo.act(obs), a)
+            obs, *_ = env.step(a)
+    finally:
+        env.close()
+    assert main(["evaluate", "--env", env_id, "--policy", str(run), "--episodes", "1",
+                 "--no-progress"]) == 0
+    assert "touchloc-PlanarArmRecovery-v0_1" in capsys.readouterr().out

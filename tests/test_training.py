@@ -191,3 +191,23 @@ def test_shipped_policies_load_and_act():
         assert action.shape == policy.model.action_space.shape
         assert np.all(np.abs(action) <= 1.0 + 1e-6)
         assert default_policy(policy.env_id).is_dir()
+
+
+def test_timesteps_round_up_to_whole_rollouts_and_say_so(tmp_path):
+    """SB3 learns in whole rollouts (n_steps × n_envs): a request of 100 runs 128, the run
+    records both numbers, the log says so, and the progress bar's total is what runs."""
+    import yaml
+
+    said = []
+    run = train(STAND_IN, "ppo", config=None, timesteps=100, seed=0, out=tmp_path, n_envs=1,
+                overrides={"n_steps": 64, "batch_size": 32, "n_epochs": 1}, eval_freq=10_000,
+                eval_episodes=1, checkpoint_freq=0, progress=False, log=said.append)
+    resolved = yaml.safe_load((run / "config.yaml").read_text())
+    assert resolved["n_timesteps_requested"] == 100 and resolved["n_timesteps_run"] == 128
+    assert json.loads((run / "metrics.json").read_text())["timesteps"] == 128
+    assert len(said) == 1 and "100 timesteps rounded up to 128" in said[0]
+    said.clear()
+    train(STAND_IN, "ppo", config=None, timesteps=128, seed=0, out=tmp_path / "exact",
+          n_envs=1, overrides={"n_steps": 64, "batch_size": 32, "n_epochs": 1},
+          eval_freq=10_000, eval_episodes=1, checkpoint_freq=0, progress=False, log=said.append)
+    assert said == []

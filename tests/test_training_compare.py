@@ -42,3 +42,21 @@ def test_summary_rows_render():
     lines = to_csv([row]).splitlines()
     assert lines[0].startswith("agent,kind,trained_with,localization,episodes,success_rate")
     assert len(lines) == 2
+
+
+def test_json_has_no_bare_nan():
+    """A metric with no episode to take it over is null in the JSON, which stays valid."""
+    import json
+
+    from touchloc.training.compare import to_json
+
+    row = {"agent": "stop", "localization": "none", "episodes": 2,
+           **summarize({"success": [False, False], "peak_force": [1.0, 2.0],
+                        "time_to_separation": [math.nan, math.nan],
+                        "time_to_clear": [math.nan, math.nan], "recontact": [False, False]})}
+    text = to_json([row])
+    assert "NaN" not in text
+    doc = json.loads(text)  # strict JSON parsers reject NaN
+    assert doc[0]["time_to_separation_median"] is None
+    assert doc[0]["time_to_separation_median_ci"] == [None, None]
+    assert doc[0]["peak_force_median"] == 1.5

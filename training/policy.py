@@ -2,8 +2,10 @@
 
 :class:`SB3Policy` loads a stable-baselines3 model and applies the observation statistics its
 ``VecNormalize`` saved, so a policy runs on a plain (unwrapped, unvectorized) env exactly as it did
-in training. :func:`resolve_policy` accepts a run directory, a ``model.zip``, or the name of a
-shipped policy (``training/policies/<Env>-<algo>[-<localization>]``).
+in training. :func:`resolve_policy` accepts a run directory, a ``model.zip``, the name of a
+shipped policy (``training/policies/<Env>-<algo>[-<localization>]``), or an rl_zoo3 run
+(``logs/<algo>/<Env>_<n>/``, or its ``<Env>.zip``): the zoo saves its hyperparameters (the
+``env_wrapper`` among them) and statistics in ``<run>/<Env>/``, which :func:`zoo_run` reads.
 """
 
 from __future__ import annotations
@@ -50,16 +52,19 @@ def default_policy(env_id: str) -> Path:
 
 
 def resolve_policy(spec: str | Path) -> Path:
-    """A policy spec -> the path of its ``model.zip``.
+    """A policy spec -> the path of its model file.
 
-    ``spec`` is a model file, a run/policy directory, a shipped policy's name, or an env id
-    (its default shipped policy).
+    ``spec`` is a model file, a run/policy directory, a shipped policy's name, an env id
+    (its default shipped policy), or an rl_zoo3 run directory.
     """
     path = Path(spec)
     if path.is_file():
         return path
     if path.is_dir() and (path / "model.zip").is_file():
         return path / "model.zip"
+    zoo = zoo_run(path)
+    if zoo is not None:
+        return zoo[0]
     shipped = policies_dir() / str(spec)
     if (shipped / "model.zip").is_file():
         return shipped / "model.zip"
@@ -77,6 +82,47 @@ def _read_config(run_dir: Path) -> dict[str, Any]:
     return yaml.safe_load(path.read_text()) if path.is_file() else {}
 
 
+class _ZooLoader(yaml.SafeLoader):
+    """Safe YAML plus the one tag rl_zoo3 writes: its ``OrderedDict`` of [key, value] pairs."""
+
+
+_ZooLoader.add_constructor(
+    "tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
+    lambda loader, node: dict(loader.construct_sequence(node, deep=True)[0]),
+)
+
+
+def zoo_run(path: str | Path) -> tuple[Path, dict[str, Any], Path | None] | None:
+    """An rl_zoo3 run (``logs/<algo>/<Env>_<n>/`` or a model file in it) as (model file,
+    config in touchloc's run layout: ``algo``, ``env``, ``env_kwargs``, ``env_wrapper``,
+    statistics file or None); None if ``path`` is not one."""
+    path = Path(path)
+    run = path.parent if path.suffix == ".zip" else path
+    if not run.is_dir():
+        return None
+    for params in sorted(run.glob("*/config.yml")):
+        saved = params.parent
+        if not (saved / "args.yml").is_file():
+            continue
+        args = yaml.load((saved / "args.yml").read_text(), Loader=_ZooLoader) or {}
+        hyper = yaml.load(params.read_text(), Loader=_ZooLoader) or {}
+        if path.suffix == ".zip":
+            model = path
+        else:
+            model = next((m for m in (run / f"{saved.name}.zip", run / "best_model.zip")
+                          if m.is_file()), None)
+            if model is None:
+                return None
+        config = {"algo": args.get("algo"), "env": args.get("env"),
+                  "env_kwargs": dict(args.get("env_kwargs") or {}),
+                  "env_wrapper": hyper.get("env_wrapper") or []}
+        if isinstance(config["env_wrapper"], str | dict):
+            config["env_wrapper"] = [config["env_wrapper"]]
+        stats = saved / "vecnormalize.pkl"
+        return model, config, stats if stats.is_file() else None
+    return None
+
+
 class SB3Policy:
     """A saved SB3 model plus its observation normalization, acting on raw observations."""
 
@@ -87,6 +133,9 @@ class SB3Policy:
 
         self.path = resolve_policy(spec)
         self.config = _read_config(self.path.parent)
+        zoo = None if self.config else zoo_run(self.path)
+        if zoo is not None:
+            self.config = zoo[1]
         algo = self.config.get("algo") or _guess_algo(self.path)
         torch.set_num_threads(1)  # an env-step-sized forward pass gains nothing from threads
         # schedules are not needed to act; skipping them avoids unpickling training-only objects
@@ -108,7 +157,9 @@ class SB3Policy:
             self._adapter_specs.append((ADAPTERS[name], dict(kwargs or {})))
         self.adapters: list[Any] | None = None if self._adapter_specs else []
         stats = self.path.parent / STATS_NAMES.get(self.path.name, "vecnormalize.pkl")
-        if stats.is_file():
+        if zoo is not None:
+            stats = zoo[2]
+        if stats is not None and stats.is_file():
             with open(stats, "rb") as fh:
                 vn = pickle.load(fh)  # VecNormalize without its venv: statistics only
             if vn.norm_obs:
@@ -116,7 +167,7 @@ class SB3Policy:
 
     @property
     def name(self) -> str:
-        """A short label: the policy directory's name."""
+        """A short label: the policy (or rl_zoo3 run) directory's name."""
         return self.path.parent.name
 
     @property

@@ -191,7 +191,7 @@ def run(cfg: MeshBench) -> dict:
     ref = next(iter(locs.values()))
     info = {"urdf": str(path), "faces": int(model.n_faces), "joints": int(model.n_joints),
             "preparation_s": time.perf_counter() - t0,
-            "dropped_buried": int(ref.index.dropped_buried)}
+            "dropped_buried": ref.index.dropped_buried}
     rows = []
     n_ctl = control_iterations(CONTROL_MS)
     for sigma in cfg.noise:
