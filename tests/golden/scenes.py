@@ -175,7 +175,7 @@ def localizers(robot: str) -> dict[str, Localizer]:
 def make_contacts(robot: str) -> list[dict[str, Any]]:
     """N_CONTACTS noise-free and N_CONTACTS noisy contacts (q, τ) on ``robot`` (seeded), made
     as the localizer tests make them."""
-    from touchloc.localize.bench_mesh import sample_contacts, truth_tau
+    from touchloc.bench.mesh import sample_contacts, truth_tau
 
     loc = localizers(robot)["brute-force"]
     rng = np.random.default_rng(13)
