@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    description=f"{group} commands: {names}")
                 groups[group] = g.add_subparsers(dest="subcommand", metavar="NAME",
                                                  parser_class=Parser)
+                g.set_defaults(_help=g.print_help)
             p = groups[group].add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run, _prog=p.prog)
@@ -68,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # --help, --version, or argparse's one-line error
         return int(e.code or 0) if not isinstance(e.code, str) else 2
     run = getattr(args, "_run", None)
-    if run is None:
-        parser.print_help()
+    if run is None:  # no command, or a group without its command
+        getattr(args, "_help", parser.print_help)()
         return 2
     try:
         return int(run(args) or 0)
