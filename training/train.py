@@ -24,8 +24,6 @@ import yaml
 
 from touchloc.training import config as cfgmod
 
-LOCALIZATIONS = ("estimate", "oracle", "none")
-
 
 def _vec_env(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: str | None,
              wrappers: list | None = None):
@@ -172,9 +170,10 @@ def train(
     if imitation is not None:
         cfg.imitation = _imitation_override(cfg, imitation, algo)
     cfgmod.check_wrapper_without_imitation(cfg, env_id)
-    if localization is not None and localization not in LOCALIZATIONS:
+    if localization is not None and localization not in cfgmod.LOCALIZATIONS:
         raise cfgmod.ConfigError(
-            f"unknown localization {localization!r}; choose one of: {', '.join(LOCALIZATIONS)}"
+            f"unknown localization {localization!r}; choose one of: "
+            f"{', '.join(cfgmod.LOCALIZATIONS)}"
         )
     n_envs = n_envs or cfg.n_envs
     if timesteps is not None and int(timesteps) < 1:
