@@ -1,4 +1,5 @@
-"""End to end: simulated collisions, τ̂ from the momentum observer and sensor, localized.
+"""End to end (``touchloc bench e2e``): simulated collisions, τ̂ from the momentum observer
+and sensor, localized.
 
 Each trial puts a sphere on the path a chosen link sweeps between two random configurations,
 drives the arm into it under computed-torque control, and hands the sensor's reading of the
@@ -122,23 +123,13 @@ def summarize(results: list[PressResult], tol_m: float = 0.02) -> dict[str, dict
     return out
 
 
-def add_arguments(p) -> None:
-    p.add_argument("--robot", default="curved",
-                   help="shipped robot name, robot.yaml or URDF path (default curved)")
-    p.add_argument("--links", nargs="+", default=None,
-                   help="links to drive into obstacles (default: the robot.yaml's "
-                        "bench.e2e_links)")
-    p.add_argument("--trials", type=int, default=20, help="trials per link")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--preset", default="panda", help="sensor preset: ideal | panda")
-    p.add_argument("--surface", default="visual", help="localization surface: visual | collision")
-    p.add_argument("--strategy", default=None, help="localizer strategy (default: its own)")
-    p.add_argument("--json", default=None, help="write per-link results as JSON here")
-
-
-def run(args) -> int:
-    import json
-
+def run(robot: str = "curved", links: tuple[str, ...] | None = None,
+        trials: int = 20, seed: int = 0, preset: str = "panda", surface: str = "visual",
+        strategy: str | None = None, progress: bool = True) -> dict:
+    """``trials`` presses per link of ``robot`` (shipped name, robot.yaml or URDF path) on
+    ``links`` (None: the robot.yaml's ``bench.e2e_links``), localized with ``surface`` and
+    ``strategy`` (None: the localizer's default); returns the settings and :func:`summarize`'s
+    table under ``"links"``."""
     from tqdm import tqdm
 
     from touchloc.envs.arm import resolve_urdf
@@ -146,34 +137,22 @@ def run(args) -> int:
     from touchloc.localize import Localizer, RobotModel
     from touchloc.meshes import ROBOTS, load_robot
 
-    if args.robot in ROBOTS or args.robot.endswith((".yaml", ".yml")):
-        spec = load_robot(args.robot)
-        urdf, args.links = spec.urdf, args.links or list(spec.bench.e2e_links)
+    if int(trials) < 1:
+        raise ValueError(f"trials must be at least 1, got {trials}")
+    if robot in ROBOTS or str(robot).endswith((".yaml", ".yml")):
+        spec = load_robot(robot)
+        urdf, links = spec.urdf, spec.bench.e2e_links if links is None else links
     else:
-        urdf = resolve_urdf(args.robot)
-    if not args.links:
-        raise ValueError(f"--links is needed for a URDF without a robot.yaml ({args.robot})")
-    model = RobotModel.from_urdf(urdf, surface=args.surface)
-    kw = {"strategy": args.strategy} if args.strategy else {}
-    loc = Localizer(model, friction=0.5, noise_std=sensor_spec(args.preset).noise_std, **kw)
-    rng = np.random.default_rng(args.seed)
-    print(f"touchloc bench e2e: {args.robot}, {args.surface} surface, sensor {args.preset}, "
-          f"{args.trials} trials per link, seed {args.seed}")
+        urdf = resolve_urdf(robot)
+    if not links:
+        raise ValueError(f"links are needed for a URDF without a robot.yaml ({robot})")
+    model = RobotModel.from_urdf(urdf, surface=surface)
+    kw = {"strategy": strategy} if strategy else {}
+    loc = Localizer(model, friction=0.5, noise_std=sensor_spec(preset).noise_std, **kw)
+    rng = np.random.default_rng(seed)
     results = []
-    for link in tqdm(args.links, desc="links", leave=False):
-        for _ in tqdm(range(args.trials), desc=link, leave=False):
-            results.append(press_trial(urdf, link, loc, rng, preset=args.preset))
-    table = summarize(results)
-    print(f"\n {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'within 2 cm %':>13s}"
-          f" {'median err mm':>13s} {'detected %':>10s} {'in region %':>11s}")
-    for link, r in table.items():
-        if link == "multi-link":
-            print(f" {link:14s} {r['trials']:6.0f}   (several links touched: not a single contact)")
-            continue
-        print(f" {link:14s} {r['trials']:6.0f} {r['correct_link_pct']:12.1f} "
-              f"{r['within_tol_pct']:13.1f} {r['err_mm_median']:13.1f} {r['detected_pct']:10.1f}"
-              f" {r['in_region_pct']:11.1f}")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"robot": args.robot, "seed": args.seed, "links": table}, f, indent=2)
-    return 0
+    for link in tqdm(links, desc="links", leave=False, disable=not progress):
+        for _ in tqdm(range(int(trials)), desc=link, leave=False, disable=not progress):
+            results.append(press_trial(urdf, link, loc, rng, preset=preset))
+    return {"robot": str(robot), "seed": seed, "surface": surface, "preset": preset,
+            "links": summarize(results)}
