@@ -8,7 +8,8 @@ Public interface (DESIGN §5)::
 """
 
 from touchloc.localize.contact import ContactModel
-from touchloc.localize.localizer import Estimate, Hypothesis, Localizer, Region
+from touchloc.localize.estimate import Estimate, Hypothesis, Region
+from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import Body, RobotModel, with_edge_faces
 
 __all__ = ["Body", "ContactModel", "Estimate", "Hypothesis", "Localizer", "Region", "RobotModel",

@@ -24,8 +24,6 @@ same rule in both searches: on Panda's visual meshes (40 % of link 5's area in f
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import chdtrc
@@ -33,11 +31,12 @@ from scipy.stats import chi2
 
 from touchloc.localize import search
 from touchloc.localize.checks import as_vector
-from touchloc.localize.contact import ContactModel, cone_directions
+from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
-from touchloc.localize.hierarchy import cached_tree
-from touchloc.localize.hygiene import cached_buried
+from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
+from touchloc.localize.index import build_index
 from touchloc.localize.model import RobotModel
+from touchloc.localize.particle import ParticleFilter
 
 STRATEGIES = ("hierarchical", "brute-force", "particle")
 SELECTS = ("residual", "evidence")
@@ -48,304 +47,6 @@ MAX_TIES = 64
 # bodies of lower rank have families of exact fits (DESIGN §3, observability): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
-
-
-@dataclass
-class Hypothesis:
-    """One single-contact explanation of τ: a face of a link, a point, a force (world frame).
-
-    residual is the whitened squared residual (chi-square distributed for the true face);
-    p_value its upper tail under chi-square with n degrees of freedom.
-    """
-
-    link: str
-    body: str
-    face: int
-    residual: float
-    point_world: np.ndarray
-    normal_world: np.ndarray
-    force_world: np.ndarray
-    p_value: float
-    confidence: float = float("nan")
-
-
-class _Unlisted(Mapping):
-    """The part of a region that is not listed point by point, resolved on first use (the
-    search only records ids; building per-body face lists of clusters that can hold tens
-    of thousands of faces cost more than the search itself).
-
-    As a mapping: body name → face ids (k,) (``Region.unresolved``). :meth:`near` tests a
-    world point against the clusters' boxes and the faces' bounding spheres.
-    """
-
-    def __init__(self, loc: Localizer, faces: np.ndarray, nodes: np.ndarray) -> None:
-        self._loc = loc
-        self._faces = faces  # global face ids
-        self._nodes = nodes  # global node ids: cells and clusters left in the heap
-        self._X = loc._X.copy()
-        self._dict: dict[str, np.ndarray] | None = None
-
-    def _get(self) -> dict[str, np.ndarray]:
-        if self._dict is None:
-            loc = self._loc
-            self._dict = loc._by_body(np.concatenate([self._faces,
-                                                      loc._node_faces(self._nodes)]))
-        return self._dict
-
-    def __getitem__(self, key):
-        return self._get()[key]
-
-    def __iter__(self):
-        return iter(self._get())
-
-    def __len__(self) -> int:
-        return len(self._get())
-
-    def near(self, link: str, p_W: np.ndarray, tol: float) -> bool:
-        """Is ``p_W`` within ``tol`` of a cluster (its box) or a face holding ``link``?"""
-        loc, ix = self._loc, self._loc.index
-        p = np.asarray(p_W, dtype=float)
-        if len(self._faces):
-            g = self._faces[loc._link_names[self._faces] == link]
-            if len(g):
-                X = self._X[ix.face_body[g]]
-                c = ix.tri[g].mean(axis=1)
-                rad = np.linalg.norm(ix.tri[g] - c[:, None], axis=2).max(axis=1)
-                cw = np.einsum("kij,kj->ki", X[:, :3, :3], c) + X[:, :3, 3]
-                if (np.linalg.norm(cw - p, axis=1) <= rad + tol).any():
-                    return True
-        for nd in self._nodes:
-            s, e = ix.start[nd], ix.end[nd]
-            if not (loc._link_names[s:e] == link).any():
-                continue
-            X = self._X[ix.face_body[s]]
-            C = ix.corners[nd] @ X[:3, :3].T + X[:3, 3]
-            E = np.stack([C[4] - C[0], C[2] - C[0], C[1] - C[0]])
-            L2 = np.maximum((E * E).sum(axis=1), 1e-300)
-            u = np.clip(E @ (p - C[0]) / L2, 0.0, 1.0)
-            if np.linalg.norm(p - C[0] - u @ E) <= tol:
-                return True
-        return False
-
-
-@dataclass
-class Region:
-    """Where the contact may be: every face whose fit is under the noise threshold.
-
-    Entries (M of them) are faces whose fit was evaluated and is under the threshold
-    (certified) and, for the hierarchical search, *cells*: face clusters no larger than the
-    localizer's ``region_resolution`` whose certified lower bound is under the threshold but
-    whose faces were not evaluated one by one. points (M, 3) world contact points (a cell's
-    area-weighted centroid), links (M,) link names, faces (M,) face ids within their body (a
-    cell's representative face), bodies (M,) body names, sizes (M,) faces per entry.
-
-    ``count`` counts the faces certified under the threshold (listed or not); ``possible``
-    the faces not evaluated that may still be under it (cells, and clusters left when the
-    search's region budget ran out): brute force's count lies in [count, count + possible].
-    ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
-    past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
-    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too.
-    """
-
-    points: np.ndarray
-    links: list[str]
-    faces: np.ndarray
-    count: int
-    truncated: bool
-    threshold: float
-    bodies: list[str] = field(default_factory=list)
-    unresolved: Mapping[str, np.ndarray] = field(default_factory=dict)
-    sizes: np.ndarray | None = None
-    possible: int = 0
-
-    def __len__(self) -> int:
-        return self.count
-
-    def __array__(self, dtype=None, copy=None):
-        return self.points if dtype is None else self.points.astype(dtype)
-
-    @property
-    def spread(self) -> float:
-        """Largest distance (m) of a region point from the region's mean."""
-        if len(self.points) == 0:
-            return 0.0
-        return float(np.linalg.norm(self.points - self.points.mean(axis=0), axis=1).max())
-
-    @property
-    def n_unresolved(self) -> int:
-        return int(sum(len(v) for v in self.unresolved.values()))
-
-    def summary(self) -> dict:
-        """Counts (certified, possible, unresolved), links (name → entries), spread (m)."""
-        links: dict[str, int] = {}
-        for lk in self.links:
-            links[lk] = links.get(lk, 0) + 1
-        return {"count": self.count, "possible": self.possible,
-                "unresolved": self.n_unresolved, "links": links, "spread_m": self.spread,
-                "truncated": self.truncated}
-
-    def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
-        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, or of a
-        part of the region not listed (a cluster's box, an unlisted face)?"""
-        sel = [i for i, lk in enumerate(self.links) if lk == link]
-        if sel:
-            d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
-            if d.min() <= tol:
-                return True
-        u = self.unresolved
-        return bool(isinstance(u, _Unlisted) and u.near(link, p_W, tol))
-
-    def contains_face(self, body: str, face: int) -> bool:
-        """Is face ``face`` of body ``body`` in the region (or in an unresolved cluster)?"""
-        for b, f in zip(self.bodies, self.faces):
-            if b == body and f == face:
-                return True
-        u = self.unresolved.get(body)
-        return bool(u is not None and np.any(u == face))
-
-
-@dataclass
-class Estimate:
-    """What the localizer concluded from one (q, τ).
-
-    best: the answer (per the localizer's ``select``); optimum: the minimum of the relaxed
-    face fit (each face's cone over its three corners, what both searches certify; the same
-    as best with ``select="residual"`` and ``refine=False``); hypotheses: best first, then
-    the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
-    single-point fits, residuals, points and forces those of the single-point fits; the
-    face's relaxation also fits wrenches no single contact makes, see
-    :func:`search.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
-    posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
-    threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
-    """
-
-    detected: bool
-    statistic: float
-    threshold: float
-    best: Hypothesis | None
-    hypotheses: list[Hypothesis]
-    region: Region
-    observability: dict[str, str]
-    stats: dict[str, float] = field(default_factory=dict)
-    optimum: Hypothesis | None = None
-    evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
-
-
-def _observability(rank: int) -> str:
-    # a link moved by k joints gives k equations for 5 unknowns (DESIGN §3)
-    return "unique" if rank >= 6 else ("finite" if rank == 5 else "family")
-
-
-@dataclass
-class SearchIndex:
-    """Every searched face of every body, concatenated in tree order, plus the trees' nodes.
-
-    bodies (nb,) indices into ``model.bodies``; face_body (F,) index into ``bodies``;
-    face_id (F,) face index within its body; tri (F, 3, 3), nrm (F, 3), dirs (F, m, 3) in the
-    body frame; area (F,); face_link (F,) link name index per body; node arrays as
-    :class:`hierarchy.Tree` with global ids; roots (nb,) root node per body; per node also
-    diag (N,) bounding-box diagonal (m), node_cen (N, 3) area-weighted centroid (body frame),
-    node_area (N,) and node_rep (N,) a representative global face.
-    """
-
-    bodies: np.ndarray
-    face_body: np.ndarray
-    face_id: np.ndarray
-    tri: np.ndarray
-    nrm: np.ndarray
-    dirs: np.ndarray
-    area: np.ndarray
-    roots: np.ndarray
-    start: np.ndarray
-    end: np.ndarray
-    child: np.ndarray
-    depth: np.ndarray
-    corners: np.ndarray
-    ndirs: np.ndarray
-    ndir: np.ndarray
-    dropped_buried: dict[str, int]
-    diag: np.ndarray = None
-    node_cen: np.ndarray = None
-    node_area: np.ndarray = None
-    node_rep: np.ndarray = None
-
-
-def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
-                leaf_size: int = 4, use_cache: bool = True, trees: bool = True) -> SearchIndex:
-    """Concatenate every body's searchable faces (buried ones dropped) and their trees."""
-    parts = []
-    dropped = {}
-    n_off = 0
-    f_off = 0
-    for k, body in enumerate(model.bodies):
-        T, N = body.triangles, body.normals
-        ok = np.isfinite(T).all(axis=(1, 2)) & np.isfinite(N).all(axis=1)
-        if hygiene and body.n_faces:
-            bur = cached_buried(T, N, use_cache=use_cache)
-            ok &= ~bur
-            dropped[body.name] = int(bur.sum())
-        keep = np.flatnonzero(ok)
-        if len(keep) == 0:
-            continue
-        if trees:
-            tree = cached_tree(T[keep], N[keep], contact, leaf_size=leaf_size,
-                               use_cache=use_cache)
-            perm = keep[tree.perm]
-        else:
-            tree, perm = None, keep
-        parts.append((k, perm, tree, n_off, f_off))
-        n_off += tree.n_nodes if tree is not None else 0
-        f_off += len(perm)
-    if not parts:
-        raise ValueError("no searchable faces: every body's surface is empty or buried")
-    cat = np.concatenate
-    face_body = cat([np.full(len(p), i, dtype=np.int64) for i, (_, p, _, _, _) in
-                     enumerate(parts)])
-    face_id = cat([p for _, p, _, _, _ in parts]).astype(np.int64)
-    tri = np.ascontiguousarray(cat([model.bodies[k].triangles[p] for k, p, _, _, _ in parts]))
-    nrm = np.ascontiguousarray(cat([model.bodies[k].normals[p] for k, p, _, _, _ in parts]))
-    area = cat([model.bodies[k].areas[p] for k, p, _, _, _ in parts])
-    dirs = np.ascontiguousarray(cone_directions(nrm, contact))
-    if trees:
-        def node_cat(attr, shift=None):
-            out = []
-            for _, _, tr, no, fo in parts:
-                a = getattr(tr, attr)
-                if shift == "node":
-                    a = np.where(a >= 0, a + no, -1)
-                elif shift == "face":
-                    a = a + fo
-                out.append(a)
-            return np.ascontiguousarray(cat(out))
-
-        roots = np.array([no for _, _, _, no, _ in parts], dtype=np.int64)
-        start, end = node_cat("start", "face"), node_cat("end", "face")
-        child, depth = node_cat("child", "node"), node_cat("depth")
-        corners, ndirs, ndir = node_cat("corners"), node_cat("dirs"), node_cat("ndir")
-    else:
-        z = np.zeros(0, dtype=np.int64)
-        roots, start, end, depth, ndir = z, z, z, z, z
-        child = np.zeros((0, 2), dtype=np.int64)
-        corners, ndirs = np.zeros((0, 8, 3)), np.zeros((0, 8, 3))
-    # per-node area, centroid and size from prefix sums over the (contiguous) face ranges
-    cen = tri.mean(axis=1)
-    cs_a = np.concatenate([[0.0], np.cumsum(area)])
-    cs_c = np.vstack([np.zeros((1, 3)), np.cumsum(area[:, None] * cen, axis=0)])
-    cs_u = np.vstack([np.zeros((1, 3)), np.cumsum(cen, axis=0)])
-    node_area = cs_a[end] - cs_a[start]
-    cnt = np.maximum(end - start, 1)[:, None]
-    safe = np.where(node_area > 0, node_area, 1.0)[:, None]
-    node_cen = np.where(node_area[:, None] > 0, (cs_c[end] - cs_c[start]) / safe,
-                        (cs_u[end] - cs_u[start]) / cnt)
-    diag = np.linalg.norm(corners[:, 7] - corners[:, 0], axis=1) if len(corners) else \
-        np.zeros(0)
-    return SearchIndex(
-        bodies=np.array([k for k, _, _, _, _ in parts], dtype=np.int64), face_body=face_body,
-        face_id=face_id, tri=tri, nrm=nrm, dirs=dirs, area=area, roots=roots, start=start,
-        end=end, child=child, depth=depth, corners=corners, ndirs=ndirs, ndir=ndir,
-        dropped_buried=dropped, diag=np.ascontiguousarray(diag),
-        node_cen=np.ascontiguousarray(node_cen), node_area=node_area,
-        node_rep=((start + end) // 2).astype(np.int64))
 
 
 class Localizer:
@@ -449,11 +150,8 @@ class Localizer:
         self._perp2 = np.zeros(nb)
         self._rank = np.zeros(nb, dtype=np.int64)
         self.ncol = 3 * ix.dirs.shape[1] * (2 if self.kappa > 0 else 1)
-        bnames = [model.bodies[k] for k in ix.bodies]
-        self._body_names = [b.name for b in bnames]
-        self._link_names = np.array([b.links[b.face_link[f]] for b, f in
-                                     ((bnames[bi], fi) for bi, fi in
-                                      zip(ix.face_body, ix.face_id))], dtype=object)
+        self._body_names = ix.body_names
+        self._link_names = ix.link_names
         # link names as small integers: per-link sums by bincount
         self._links, self._face_link = np.unique(self._link_names.astype(str),
                                                  return_inverse=True)
@@ -480,8 +178,6 @@ class Localizer:
             self._node_body = ix.face_body[ix.start]
         self.particle_filter = None
         if strategy == "particle":
-            from touchloc.localize.particle import ParticleFilter
-
             self.particle_filter = ParticleFilter(self, **(particle or {}))
 
     # ---- per-query preparation -------------------------------------------------------------
@@ -597,7 +293,7 @@ class Localizer:
         _, beta = self.solve_faces(need)
         pos = np.searchsorted(need, top)
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
-        unlisted = _Unlisted(self, order[len(listed):n_in], np.zeros(0, dtype=np.int64))
+        unlisted = _Unlisted(ix, order[len(listed):n_in], np.zeros(0, dtype=np.int64), self._X)
         if region:
             lp = np.searchsorted(need, listed)
             reg = self._region(listed, beta[lp], np.zeros(0, dtype=np.int64), n_in, 0,
@@ -662,7 +358,8 @@ class Localizer:
         # world points of the top faces and of the listed region faces: both prefixes of g
         pts = self.points(g[:max(n_top, n_list)], beta[:max(n_top, n_list)])
         if region:
-            unres = _Unlisted(self, np.concatenate([g[n_list:n_in], pend_faces]), nodes)
+            unres = _Unlisted(ix, np.concatenate([g[n_list:n_in], pend_faces]), nodes,
+                              self._X)
             reg = self._region(g[:n_list], None, cells, n_in + len(pend_faces), int(possible),
                                truncated or n_list < n_in, unres, face_points=pts[0][:n_list],
                                cell_points=cpts)
@@ -724,29 +421,6 @@ class Localizer:
             lb[self._face_link] = self.index.face_body
             self._link_body_cache = lb
         return lb
-
-    def _node_faces(self, nodes: np.ndarray) -> np.ndarray:
-        """Global faces (k,) under ``nodes`` (their ranges concatenated)."""
-        ix = self.index
-        if not len(nodes):
-            return np.zeros(0, dtype=np.int64)
-        s, e = ix.start[nodes], ix.end[nodes]
-        ln = e - s
-        off = np.repeat(s - np.concatenate([[0], np.cumsum(ln)[:-1]]), ln)
-        return off + np.arange(int(ln.sum()))
-
-    def _by_body(self, gs: np.ndarray) -> dict[str, np.ndarray]:
-        ix = self.index
-        out: dict[str, np.ndarray] = {}
-        if not len(gs):
-            return out
-        fb = ix.face_body[gs]
-        order = np.argsort(fb, kind="stable")
-        fb, gs = fb[order], gs[order]
-        cuts = np.flatnonzero(np.diff(fb)) + 1
-        for part_b, part in zip(np.split(fb, cuts), np.split(gs, cuts)):
-            out[self._body_names[part_b[0]]] = ix.face_id[part]
-        return out
 
     # ---- shared assembly -------------------------------------------------------------------
 
@@ -910,7 +584,7 @@ class Localizer:
         obs = self._obs_cache.get(key)
         if obs is None:
             rk = self._rank
-            obs = {lk: _observability(int(rk[bi])) for bi, lk in self._obs_links}
+            obs = {lk: observability(int(rk[bi])) for bi, lk in self._obs_links}
             if len(self._obs_cache) < 64:
                 self._obs_cache[key] = obs
         return dict(obs)

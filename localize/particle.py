@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from touchloc.localize import search
+from touchloc.localize.estimate import Estimate, Hypothesis, Region, observability
 
 
 class ParticleFilter:
@@ -136,8 +137,6 @@ class ParticleFilter:
         return est
 
     def _estimate(self, stat):
-        from touchloc.localize.localizer import Estimate, Hypothesis, Region
-
         loc, ix = self.loc, self.loc.index
         order = np.argsort(self.r2, kind="stable")
         p_B = np.einsum("kj,kji->ki", self.bary, ix.tri[self.face])
@@ -177,7 +176,6 @@ class ParticleFilter:
         obs = {}
         for bi, k in enumerate(ix.bodies):
             for lk in loc.model.bodies[k].links:
-                r = int(loc._rank[bi])
-                obs[lk] = "unique" if r >= 6 else ("finite" if r == 5 else "family")
+                obs[lk] = observability(int(loc._rank[bi]))
         return Estimate(True, stat, loc.detect_threshold, hyps[0], hyps, region, obs,
                         {"nnls_solves": float(self.P), "particles": float(self.P)})

@@ -1,0 +1,202 @@
+"""What the localizer answers: an :class:`Estimate` of ranked :class:`Hypothesis` and a
+:class:`Region` of every face that explains τ within the noise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from touchloc.localize.index import SearchIndex, faces_by_body, node_faces
+
+
+@dataclass
+class Hypothesis:
+    """One single-contact explanation of τ: a face of a link, a point, a force (world frame).
+
+    residual is the whitened squared residual (chi-square distributed for the true face);
+    p_value its upper tail under chi-square with n degrees of freedom.
+    """
+
+    link: str
+    body: str
+    face: int
+    residual: float
+    point_world: np.ndarray
+    normal_world: np.ndarray
+    force_world: np.ndarray
+    p_value: float
+    confidence: float = float("nan")
+
+
+class _Unlisted(Mapping):
+    """The part of a region that is not listed point by point, resolved on first use (the
+    search only records ids; building per-body face lists of clusters that can hold tens
+    of thousands of faces cost more than the search itself).
+
+    As a mapping: body name → face ids (k,) (``Region.unresolved``). :meth:`near` tests a
+    world point against the clusters' boxes and the faces' bounding spheres. ``faces`` (k,)
+    global face ids, ``nodes`` (k_n,) global node ids of ``index``, bodies posed by
+    X_WB (nb, 4, 4).
+    """
+
+    def __init__(self, index: SearchIndex, faces: np.ndarray, nodes: np.ndarray,
+                 X_WB: np.ndarray) -> None:
+        self._ix = index
+        self._faces = faces
+        self._nodes = nodes
+        self._X = X_WB.copy()
+        self._dict: dict[str, np.ndarray] | None = None
+
+    def _get(self) -> dict[str, np.ndarray]:
+        if self._dict is None:
+            self._dict = faces_by_body(self._ix, np.concatenate(
+                [self._faces, node_faces(self._ix, self._nodes)]))
+        return self._dict
+
+    def __getitem__(self, key):
+        return self._get()[key]
+
+    def __iter__(self):
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+    def near(self, link: str, p_W: np.ndarray, tol: float) -> bool:
+        """Is ``p_W`` within ``tol`` of a cluster (its box) or a face holding ``link``?"""
+        ix = self._ix
+        p = np.asarray(p_W, dtype=float)
+        if len(self._faces):
+            g = self._faces[ix.link_names[self._faces] == link]
+            if len(g):
+                X = self._X[ix.face_body[g]]
+                c = ix.tri[g].mean(axis=1)
+                rad = np.linalg.norm(ix.tri[g] - c[:, None], axis=2).max(axis=1)
+                cw = np.einsum("kij,kj->ki", X[:, :3, :3], c) + X[:, :3, 3]
+                if (np.linalg.norm(cw - p, axis=1) <= rad + tol).any():
+                    return True
+        for nd in self._nodes:
+            s, e = ix.start[nd], ix.end[nd]
+            if not (ix.link_names[s:e] == link).any():
+                continue
+            X = self._X[ix.face_body[s]]
+            C = ix.corners[nd] @ X[:3, :3].T + X[:3, 3]
+            E = np.stack([C[4] - C[0], C[2] - C[0], C[1] - C[0]])
+            L2 = np.maximum((E * E).sum(axis=1), 1e-300)
+            u = np.clip(E @ (p - C[0]) / L2, 0.0, 1.0)
+            if np.linalg.norm(p - C[0] - u @ E) <= tol:
+                return True
+        return False
+
+
+@dataclass
+class Region:
+    """Where the contact may be: every face whose fit is under the noise threshold.
+
+    Entries (M of them) are faces whose fit was evaluated and is under the threshold
+    (certified) and, for the hierarchical search, *cells*: face clusters no larger than the
+    localizer's ``region_resolution`` whose certified lower bound is under the threshold but
+    whose faces were not evaluated one by one. points (M, 3) world contact points (a cell's
+    area-weighted centroid), links (M,) link names, faces (M,) face ids within their body (a
+    cell's representative face), bodies (M,) body names, sizes (M,) faces per entry.
+
+    ``count`` counts the faces certified under the threshold (listed or not); ``possible``
+    the faces not evaluated that may still be under it (cells, and clusters left when the
+    search's region budget ran out): brute force's count lies in [count, count + possible].
+    ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
+    past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
+    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too.
+    """
+
+    points: np.ndarray
+    links: list[str]
+    faces: np.ndarray
+    count: int
+    truncated: bool
+    threshold: float
+    bodies: list[str] = field(default_factory=list)
+    unresolved: Mapping[str, np.ndarray] = field(default_factory=dict)
+    sizes: np.ndarray | None = None
+    possible: int = 0
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __array__(self, dtype=None, copy=None):
+        return self.points if dtype is None else self.points.astype(dtype)
+
+    @property
+    def spread(self) -> float:
+        """Largest distance (m) of a region point from the region's mean."""
+        if len(self.points) == 0:
+            return 0.0
+        return float(np.linalg.norm(self.points - self.points.mean(axis=0), axis=1).max())
+
+    @property
+    def n_unresolved(self) -> int:
+        return int(sum(len(v) for v in self.unresolved.values()))
+
+    def summary(self) -> dict:
+        """Counts (certified, possible, unresolved), links (name → entries), spread (m)."""
+        links: dict[str, int] = {}
+        for lk in self.links:
+            links[lk] = links.get(lk, 0) + 1
+        return {"count": self.count, "possible": self.possible,
+                "unresolved": self.n_unresolved, "links": links, "spread_m": self.spread,
+                "truncated": self.truncated}
+
+    def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
+        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, or of a
+        part of the region not listed (a cluster's box, an unlisted face)?"""
+        sel = [i for i, lk in enumerate(self.links) if lk == link]
+        if sel:
+            d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
+            if d.min() <= tol:
+                return True
+        u = self.unresolved
+        return bool(isinstance(u, _Unlisted) and u.near(link, p_W, tol))
+
+    def contains_face(self, body: str, face: int) -> bool:
+        """Is face ``face`` of body ``body`` in the region (or in an unresolved cluster)?"""
+        for b, f in zip(self.bodies, self.faces):
+            if b == body and f == face:
+                return True
+        u = self.unresolved.get(body)
+        return bool(u is not None and np.any(u == face))
+
+
+@dataclass
+class Estimate:
+    """What the localizer concluded from one (q, τ).
+
+    best: the answer (per the localizer's ``select``); optimum: the minimum of the relaxed
+    face fit (each face's cone over its three corners, what both searches certify; the same
+    as best with ``select="residual"`` and ``refine=False``); hypotheses: best first, then
+    the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
+    single-point fits, residuals, points and forces those of the single-point fits; the
+    face's relaxation also fits wrenches no single contact makes, see
+    :func:`search.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
+    posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
+    threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
+    """
+
+    detected: bool
+    statistic: float
+    threshold: float
+    best: Hypothesis | None
+    hypotheses: list[Hypothesis]
+    region: Region
+    observability: dict[str, str]
+    stats: dict[str, float] = field(default_factory=dict)
+    optimum: Hypothesis | None = None
+    evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+
+def observability(rank: int) -> str:
+    # a link moved by k joints gives k equations for 5 unknowns (DESIGN §3)
+    return "unique" if rank >= 6 else ("finite" if rank == 5 else "family")
+
+
