@@ -31,7 +31,7 @@ name                  size   meaning (units)
 The contact fields come from ``localization``: ``"estimate"`` — the Localizer on τ̂ at every control
 step while the detector fires (of its hypotheses tied with the best, the first whose obstacle side
 is not where the arm has been with the detector quiet, nor at the goal:
-:mod:`touchloc.envs.freespace`; ``env.unwrapped.last_hypothesis``); ``"oracle"`` — PyBullet's
+:mod:`touchloc.localize.freespace`; ``env.unwrapped.last_hypothesis``); ``"oracle"`` — PyBullet's
 contacts while in contact; ``"none"`` — always zero. They hold their last value after the contact
 ends: the obstacle is static, so where it was touched stays true. Values are clipped into the
 (finite) bounds of the observation space; a non-finite value raises ``RuntimeError`` instead of
@@ -55,7 +55,7 @@ Reward terms and weights: :mod:`touchloc.envs.reward`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +66,6 @@ from gymnasium import spaces
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contacts
-from touchloc.envs.freespace import extend_trail, free_poses, link_poses, plausible
 from touchloc.envs.observer import MomentumObserver, TorqueSensor
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
@@ -80,8 +79,10 @@ from touchloc.envs.task import (
 )
 from touchloc.localize import Localizer, RobotModel
 from touchloc.localize.detect import threshold
+from touchloc.localize.freespace import extend_trail, free_poses, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
-from touchloc.localize.model import with_edge_faces
+from touchloc.localize.localizer import from_settings
+from touchloc.localize.model import load_model
 
 CONTROL_DT = 0.02  # s per env step (50 Hz)
 GOAL_TOL = 0.05  # rad, every joint
@@ -93,46 +94,18 @@ LOCALIZATION = ("estimate", "oracle", "none")
 START_MODES = ("detection", "motion")
 MAX_NOMINAL_RETRIES = 20
 
-_MODELS: dict[tuple[str, str], RobotModel] = {}
 _GEOMETRY: dict[tuple, ArmGeometry] = {}
 
 
 def robot_model(urdf: Path, surface: str, in_plane: bool = False,
                 edges: bool = False) -> RobotModel:
-    """The localizer's model of ``urdf`` (cached per process: meshes take a while).
-
-    ``edges``: add the normal fans of sharp convex edges as features
-    (:func:`~touchloc.localize.model.with_edge_faces`): the planar arm's wedge links have
-    corners that obstacles hit square-on, a force no face's friction cone holds.
-
-    ``in_plane``: keep only faces whose normal is within 30° of the xy-plane (body frames),
-    for a planar arm whose obstacles sit in its plane. Without it a cap face wins: its friction
-    cone, with a large enough normal force along z (which no z-axis joint feels), holds every
-    in-plane force, so it explains any τ as well as the true side face.
-    """
-    key = (str(urdf), surface, in_plane, edges)
-    if key not in _MODELS:
-        model = RobotModel.from_urdf(urdf, surface=surface)
-        if in_plane:
-            bodies = []
-            for b in model.bodies:
-                keep = np.abs(b.normals[:, 2]) < 0.5
-                bodies.append(replace(b, triangles=b.triangles[keep], normals=b.normals[keep],
-                                      areas=b.areas[keep], face_link=b.face_link[keep]))
-            model = replace(model, bodies=bodies)
-        if edges:
-            model = with_edge_faces(model)
-        _MODELS[key] = model
-    return _MODELS[key]
+    """The localizer's model of ``urdf`` (:func:`~touchloc.localize.model.load_model`)."""
+    return load_model(urdf, surface, in_plane=in_plane, edges=edges)
 
 
 def make_localizer(urdf: Path, settings: dict[str, Any]) -> Localizer:
-    """A Localizer from ``settings``: ``robot_model`` options (surface, in_plane, edges) and
-    ``Localizer`` keywords (the rest)."""
-    kw = dict(settings)
-    model = robot_model(urdf, kw.pop("surface", "collision"), in_plane=kw.pop("in_plane", False),
-                        edges=kw.pop("edges", False))
-    return Localizer(model, **kw)
+    """A Localizer from ``settings`` (:func:`touchloc.localize.localizer.from_settings`)."""
+    return from_settings(urdf, settings)
 
 
 def arm_geometry(urdf: Path, links: list[str] | tuple[str, ...]) -> ArmGeometry:

@@ -30,9 +30,9 @@ import fcl
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from touchloc.envs.freespace import hull_halfspaces
 from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, link_surfaces
 from touchloc.envs.scenarios import smoothstep
+from touchloc.localize.freespace import hull_halfspaces
 from touchloc.localize.kinematics import forward_kinematics
 from touchloc.localize.urdf import Chain
 

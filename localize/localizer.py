@@ -24,6 +24,9 @@ same rule in both searches: on Panda's visual meshes (40 % of link 5's area in f
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.special import chdtrc
@@ -35,10 +38,12 @@ from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
 from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
 from touchloc.localize.index import build_index
-from touchloc.localize.model import RobotModel
+from touchloc.localize.model import RobotModel, load_model
 from touchloc.localize.particle import ParticleFilter
 
 STRATEGIES = ("hierarchical", "brute-force", "particle")
+#: the settings of :func:`from_settings` that make the model (:meth:`RobotModel.from_urdf`)
+MODEL_OPTIONS = ("surface", "in_plane", "edges")
 SELECTS = ("residual", "evidence")
 DEFAULT_SELECT = "residual"
 # exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
@@ -592,3 +597,14 @@ class Localizer:
     def _empty(self, stat: float, t0: float) -> Estimate:
         return Estimate(False, stat, self.detect_threshold, None, [], self._empty_region(), {},
                         {"time_ms": 1e3 * (time.perf_counter() - t0)})
+
+
+def from_settings(urdf: str | Path, settings: Mapping[str, Any]) -> Localizer:
+    """A Localizer of the robot ``urdf`` from one flat mapping of settings (as a robot's data
+    file holds them): the model's options :data:`MODEL_OPTIONS` (``surface`` default
+    'collision', ``in_plane``, ``edges``; the model cached per process, :func:`load_model`)
+    and :class:`Localizer` keywords (the rest)."""
+    kw = dict(settings)
+    model = load_model(urdf, kw.pop("surface", "collision"), in_plane=kw.pop("in_plane", False),
+                       edges=kw.pop("edges", False))
+    return Localizer(model, **kw)

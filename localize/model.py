@@ -58,12 +58,31 @@ class RobotModel:
     source: str = ""
 
     @classmethod
-    def from_urdf(cls, path: str | Path, surface: str = "collision") -> RobotModel:
-        """Load a URDF whose moving links carry meshes; ``surface`` 'collision' or 'visual'.
+    def from_urdf(cls, path: str | Path, surface: str = "collision", in_plane: bool = False,
+                  edges: bool = False) -> RobotModel:
+        """Load a URDF whose moving links carry meshes.
+
+        :param path: the URDF file.
+        :param surface: which meshes a contact can touch, 'collision' or 'visual'.
+        :param in_plane: keep only faces whose normal is within 30° of the xy-plane of their
+            body frame (:func:`in_plane_faces`), for a planar arm whose obstacles sit in its
+            plane.
+        :param edges: add the normal fans of sharp convex edges as features
+            (:func:`with_edge_faces`), after ``in_plane``: box-like links (the planar arm's
+            wedges) have corners that obstacles hit square-on, a force no face's cone holds.
 
         Raises ``FileNotFoundError`` for a missing URDF or mesh file, ``ValueError`` for an
         unknown surface option, a mesh that does not parse, or a URDF with no moving meshes.
         """
+        model = cls._load(path, surface)
+        if in_plane:
+            model = in_plane_faces(model)
+        if edges:
+            model = with_edge_faces(model)
+        return model
+
+    @classmethod
+    def _load(cls, path: str | Path, surface: str) -> RobotModel:
         if surface not in SURFACES:
             raise ValueError(f"surface must be one of {SURFACES}, got {surface!r}")
         urdf, chain = load_urdf(path)
@@ -170,3 +189,31 @@ def with_edge_faces(model: RobotModel, step: float = np.radians(20.0),
             areas=np.concatenate([b.areas, area]),
             face_link=np.concatenate([b.face_link, b.face_link[src]])))
     return replace(model, bodies=bodies)
+
+
+def in_plane_faces(model: RobotModel, max_z: float = 0.5) -> RobotModel:
+    """``model`` with only the faces whose unit normal has ``|n_z| < max_z`` in their body
+    frame (0.5: within 30° of the xy-plane): for a planar arm (z joints) whose obstacles sit
+    in its plane. Without it a cap face wins: its friction cone, with a large enough normal
+    force along z (which no z-axis joint feels), holds every in-plane force, so it explains
+    any τ as well as the true side face."""
+    bodies = []
+    for b in model.bodies:
+        keep = np.abs(b.normals[:, 2]) < max_z
+        bodies.append(replace(b, triangles=b.triangles[keep], normals=b.normals[keep],
+                              areas=b.areas[keep], face_link=b.face_link[keep]))
+    return replace(model, bodies=bodies)
+
+
+_MODELS: dict[tuple[str, str, bool, bool], RobotModel] = {}
+
+
+def load_model(path: str | Path, surface: str = "collision", in_plane: bool = False,
+               edges: bool = False) -> RobotModel:
+    """:meth:`RobotModel.from_urdf` with the same options, cached per process (meshes take a
+    while to load): callers asking for the same model share one object."""
+    key = (str(path), surface, bool(in_plane), bool(edges))
+    if key not in _MODELS:
+        _MODELS[key] = RobotModel.from_urdf(path, surface=surface, in_plane=in_plane,
+                                            edges=edges)
+    return _MODELS[key]

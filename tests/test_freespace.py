@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import trimesh
 
-from touchloc.envs.freespace import DEPTHS, free_poses, inside_arm, link_poses, plausible
+from touchloc.localize.freespace import DEPTHS, free_poses, inside_arm, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics
 
 PLANAR = "touchloc/PlanarArmRecovery-v0"

@@ -33,8 +33,8 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
-from touchloc.envs.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
 from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
+from touchloc.localize.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.search import body_maps
 
@@ -221,7 +221,7 @@ class RetreatLocalized(Baseline):
     around what it touched: more than 1 rad away). ``hedge`` (only where the observation
     holds the estimate, ``robot.sensing``): localize τ̂ itself (the env's
     localizer, :meth:`RobotInfo.make_localizer`) and add a ball behind every exact tie of the
-    estimate that known free space leaves (:func:`~touchloc.envs.freespace.plausible`; at
+    estimate that known free space leaves (:func:`~touchloc.localize.freespace.plausible`; at
     most ``max_hedge``, ``hedge_spacing`` m apart): a link with few joints leaves a family of
     equally good contact points, and the detour must clear all of them.
     """

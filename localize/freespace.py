@@ -8,8 +8,9 @@ normal ``n_W`` (pointing into the obstacle) occupies the points just beyond the 
 ``p_W + d n_W`` for small depths ``d``; a hypothesis for which one of them lies inside the
 arm at a known free configuration is impossible. :func:`plausible` drops those from the ties.
 
-The arm's volume is that of its collision pieces' convex hulls (what PyBullet collides a
-moving body with, :class:`~touchloc.envs.task.ArmGeometry`), as half-spaces in link frames.
+The arm's volume is that of its collision pieces' convex hulls (what a simulator collides a
+moving body with), as half-spaces in link frames (:func:`hull_halfspaces`); the link poses of
+a configuration come from the model's own kinematics (:func:`link_poses`), no simulator.
 """
 
 from __future__ import annotations
