@@ -178,7 +178,7 @@ class Estimate:
     the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
     single-point fits, residuals, points and forces those of the single-point fits; the
     face's relaxation also fits wrenches no single contact makes, see
-    :func:`search.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
+    :func:`refine.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
     posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
     threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
     """

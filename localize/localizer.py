@@ -3,10 +3,10 @@
 Strategies (DESIGN §3, §5):
 
 - ``hierarchical`` (default): certified best-first branch and bound over per-body face
-  hierarchies (:mod:`hierarchy`, :func:`search.branch_and_bound`). Faces leave the search in
+  hierarchies (:mod:`hierarchy`, :func:`bnb.branch_and_bound`). Faces leave the search in
   exact residual order, so the best face, the ranked hypotheses and the region are those of
   brute force, at a small fraction of the NNLS solves.
-- ``brute-force``: every face, the reference (:func:`search.brute_force`).
+- ``brute-force``: every face, the reference (:func:`facefit.brute_force`).
 - ``particle``: a contact particle filter (:mod:`particle`), the baseline; it also takes a
   stream of measurements through :meth:`Localizer.update`.
 
@@ -16,7 +16,7 @@ Faces buried inside another part of their body are dropped first (``hygiene=True
 Both searches rank faces by their *relaxed* fit (forces at the three corners: the convex
 hull of the face's point contacts, which also holds wrenches no single contact makes, a
 torsion about the normal up to ~μ·|f|·size). With ``refine=True`` (default) the best of them
-are re-ranked by their single-point fits (:func:`search.refine_faces`), the same faces by the
+are re-ranked by their single-point fits (:func:`refine.refine_faces`), the same faces by the
 same rule in both searches: on Panda's visual meshes (40 % of link 5's area in faces over
 2 cm) this picks the right link more often and reports the point on the face.
 """
@@ -32,14 +32,18 @@ import numpy as np
 from scipy.special import chdtrc
 from scipy.stats import chi2
 
-from touchloc.localize import search
+from touchloc.localize import bnb, facefit
+from touchloc.localize.bnb import Nodes, Scratch
+from touchloc.localize.bodymaps import body_maps, reduce_bodies
 from touchloc.localize.checks import as_vector
+from touchloc.localize.columns import Problem
 from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
 from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
 from touchloc.localize.index import build_index
 from touchloc.localize.model import RobotModel, load_model
 from touchloc.localize.particle import ParticleFilter
+from touchloc.localize.refine import refine_faces
 
 STRATEGIES = ("hierarchical", "brute-force", "particle")
 #: the settings of :func:`from_settings` that make the model (:meth:`RobotModel.from_urdf`)
@@ -73,7 +77,7 @@ class Localizer:
     per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
     options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
     faces (and their exact ties) of the relaxed fit by their single-point fits
-    (:func:`search.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
+    (:func:`refine.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
     gains less than ``refine_tol``), the same in both searches; ``est.stats
     ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
     """
@@ -165,22 +169,27 @@ class Localizer:
         self._obs_links = [(bi, lk) for bi, k in enumerate(ix.bodies)
                            for lk in model.bodies[k].links]
         self._obs_cache: dict[bytes, dict[str, str]] = {}
+        # what every compiled kernel reads: the reduced maps (filled by prepare) and the faces
+        self._problem = Problem(self._Mr, self._t, self._perp2, self._rank, self._X,
+                                ix.face_body, ix.tri, ix.nrm, ix.dirs, ix.area, self._face_link,
+                                float(self.kappa))
         if strategy == "hierarchical":
             H = int(heap_budget)
-            self._hk = np.zeros(H)
-            self._hd = np.zeros(H, dtype=np.int64)
-            self._hi = np.zeros(H, dtype=np.int64)
-            self._pool_face = np.zeros(H, dtype=np.int64)
-            self._pool_r2 = np.zeros(H)
-            self._pool_beta = np.zeros((H, self.ncol))
-            self._emit = np.zeros(self.max_region + self.n_hypotheses + 2048, dtype=np.int64)
-            self._cells = np.zeros(self.max_region + 1, dtype=np.int64)
-            self._cell_key = np.zeros(self.max_region + 1)
-            self._counters = np.zeros(8, dtype=np.int64)
-            self._act = np.zeros((len(ix.start), 6), dtype=np.int64)
-            self._nact = np.zeros(len(ix.start), dtype=np.int64)
             self._node_link = self._face_link[ix.node_rep]
             self._node_body = ix.face_body[ix.start]
+            self._nodes = Nodes(ix.start, ix.end, ix.child, ix.depth, ix.corners, ix.ndirs,
+                                ix.ndir, ix.diag, ix.node_cen, ix.node_area, self._node_link,
+                                self._node_body)
+            # the search's buffers, allocated once
+            self._scr = Scratch(
+                hk=np.zeros(H), hd=np.zeros(H, dtype=np.int64), hi=np.zeros(H, dtype=np.int64),
+                pool_face=np.zeros(H, dtype=np.int64), pool_r2=np.zeros(H),
+                pool_beta=np.zeros((H, self.ncol)),
+                emit=np.zeros(self.max_region + self.n_hypotheses + 2048, dtype=np.int64),
+                cells=np.zeros(self.max_region + 1, dtype=np.int64),
+                cell_key=np.zeros(self.max_region + 1), counters=np.zeros(8, dtype=np.int64),
+                act=np.zeros((len(ix.start), 6), dtype=np.int64),
+                nact=np.zeros(len(ix.start), dtype=np.int64))
         self.particle_filter = None
         if strategy == "particle":
             self.particle_filter = ParticleFilter(self, **(particle or {}))
@@ -189,21 +198,16 @@ class Localizer:
 
     def prepare(self, q: np.ndarray, tau: np.ndarray) -> float:
         """Kinematics and reduced problems of every body at (q, τ); returns whitened ||τ||²."""
-        search.body_maps(q, *self._chain, self._roots, self._X, self._A)
-        return float(search.reduce_bodies(self._A, self.Linv, tau, 1e-9, self._Mr, self._t,
-                                          self._perp2, self._rank))
-
-    def _kernel_args(self):
-        ix = self.index
-        return (self._Mr, self._t, self._perp2, self._rank, ix.face_body, ix.tri, ix.dirs,
-                ix.nrm, self.kappa)
+        body_maps(q, *self._chain, self._roots, self._X, self._A)
+        return float(reduce_bodies(self._A, self.Linv, tau, 1e-9, self._Mr, self._t,
+                                   self._perp2, self._rank))
 
     def solve_faces(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (K,) and coefficients (K, ncol) of global faces ``g`` at the prepared q."""
         g = np.ascontiguousarray(g, dtype=np.int64)
         r2 = np.zeros(len(g))
         beta = np.zeros((len(g), self.ncol))
-        search.solve_faces(*self._kernel_args(), g, r2, beta)
+        facefit.solve_faces(self._problem, g, r2, beta)
         return r2, beta
 
     # ---- public ----------------------------------------------------------------------------
@@ -274,7 +278,7 @@ class Localizer:
     def _brute_force(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         r2 = np.empty(len(ix.face_body))
-        search.brute_force(*self._kernel_args(), r2)
+        facefit.brute_force(self._problem, r2)
         order = np.argsort(r2, kind="stable")
         rs = r2[order]
         best = rs[0]
@@ -315,38 +319,37 @@ class Localizer:
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
-        c = self._counters
+        c = self._scr.counters
         want = region or self.select == "evidence"
         band = self._band(stat)
         thr = self.region_threshold
         # one face more than the top when refining: the best face outside it bounds them all
         self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
-        if status == search.BUDGET or n_emit == 0:
+        if status == bnb.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
             est = self._brute_force(stat, region)
             est.stats["fallback"] = 1.0
             return est
-        slots = self._emit[:n_emit]
-        g = self._pool_face[slots]
-        r2 = self._pool_r2[slots]
-        beta = self._pool_beta[slots]
+        slots = self._scr.emit[:n_emit]
+        g = self._scr.pool_face[slots]
+        r2 = self._scr.pool_r2[slots]
+        beta = self._scr.pool_beta[slots]
         best = r2[0]
         n_tie = self._weighed(int(np.searchsorted(r2, best + band, side="right")), g[0])
         n_in = int(np.searchsorted(r2, thr, side="right"))
         top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
-        cells = self._cells[:n_cells].copy()
-        ckey = self._cell_key[:n_cells].copy()
-        truncated = status == search.TRUNCATED
+        cells = self._scr.cells[:n_cells].copy()
+        ckey = self._scr.cell_key[:n_cells].copy()
+        truncated = status == bnb.TRUNCATED
         # the best face not in the top (exact); else the heap's least key, a lower bound
-        nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._hk[0]) if size
+        nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._scr.hk[0]) if size
                                                                 else np.inf)
         # the frontier left in the heap (pending faces: exact keys, nodes: bounds) under thr,
         # the per-link mass bounds and the cells' points, in one compiled pass
-        lo, hi, pend_faces, nodes, possible, cpts = search.assemble(
-            self._hk, self._hi, size, thr, want, self._pool_face, g, r2, n_in, best, cells,
-            ckey, ix.area, self._face_link, ix.node_area, self._node_link, self._node_body,
-            ix.node_cen, ix.start, ix.end, self._X, len(self._links))
+        lo, hi, pend_faces, nodes, possible, cpts = bnb.assemble(
+            self._problem, self._nodes, self._scr, size, thr, want, g, r2, n_in, best, cells,
+            ckey, len(self._links))
         stats = {"nnls_solves": float(solves), "nodes_expanded": float(expanded),
                  "faces": float(len(ix.face_body)), "emitted": float(n_emit),
                  "cells": float(n_cells), "solves_exact": float(solves_exact)}
@@ -356,7 +359,7 @@ class Localizer:
             bsel = self._evidence_body(hi, b0)
             if bsel != b0:
                 sel_args = self._best_on_body(bsel, g, r2, beta, cells, ckey, band)
-                stats["nnls_solves"] += self._counters[3] if sel_args[3] else 0.0
+                stats["nnls_solves"] += self._scr.counters[3] if sel_args[3] else 0.0
                 sel_args = sel_args[:3]
         n_top = top.stop
         n_list = min(n_in, max(self.max_region - n_cells, 0)) if region else 0
@@ -374,15 +377,13 @@ class Localizer:
                             stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
 
     def _search(self, roots, k_min, want_region, band):
-        ix = self.index
-        search.branch_and_bound(
-            self._Mr, self._t, self._perp2, self._rank, roots, ix.start, ix.end, ix.child,
-            ix.depth, ix.corners, ix.ndirs, ix.ndir, ix.diag, ix.face_body, ix.tri, ix.dirs,
-            ix.nrm, self.kappa, k_min, k_min + MAX_TIES, TIE_RANK, self.region_threshold, band,
-            want_region,
-            self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
-            self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
-            self._cell_key, self._counters, self._act, self._nact, self.family_budget)
+        lim = bnb.Limits(
+            k_min=int(k_min), tie_cap=int(k_min + MAX_TIES), tie_rank=TIE_RANK,
+            region_thr=float(self.region_threshold), band_rel=float(band),
+            want_region=bool(want_region), region_res=float(self.region_resolution),
+            max_region=int(self.max_region), region_solves=int(self.region_budget),
+            family_solves=int(self.family_budget))
+        bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
 
     def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
         """Exact best faces (with ties) of body ``b``: from the faces already out when no
@@ -397,16 +398,16 @@ class Localizer:
                 sel = on[:min(self._weighed(k, g[on[0]]), MAX_TIES)]
                 return g[sel], r2[sel], beta[sel], False
         self._search(ix.roots[b:b + 1], 1, False, band)
-        n_emit = int(self._counters[0])
-        if self._counters[4] == search.BUDGET or n_emit == 0:
+        n_emit = int(self._scr.counters[0])
+        if self._scr.counters[4] == bnb.BUDGET or n_emit == 0:
             # cannot happen with the exact phase's own buffers; keep the optimum instead
             return None, None, None, False
-        slots = self._emit[:n_emit]
-        rs = self._pool_r2[slots]
+        slots = self._scr.emit[:n_emit]
+        rs = self._scr.pool_r2[slots]
         k = int(np.searchsorted(rs, rs[0] + band, side="right"))
-        slots = slots[:min(self._weighed(k, self._pool_face[slots[0]]), MAX_TIES)]
-        return (self._pool_face[slots].copy(), self._pool_r2[slots].copy(),
-                self._pool_beta[slots].copy(), True)
+        slots = slots[:min(self._weighed(k, self._scr.pool_face[slots[0]]), MAX_TIES)]
+        return (self._scr.pool_face[slots].copy(), self._scr.pool_r2[slots].copy(),
+                self._scr.pool_beta[slots].copy(), True)
 
     def _evidence_body(self, mass_link: np.ndarray, default: int) -> int:
         """Body index with the largest posterior mass (links of a body summed: fused links
@@ -432,15 +433,13 @@ class Localizer:
     def points(self, g: np.ndarray, beta: np.ndarray):
         """World contact points, forces and normals (K, 3) each of global faces ``g`` (K,)
         with fitted coefficients ``beta`` (K, ncol), at the prepared configuration."""
-        ix = self.index
         g = np.ascontiguousarray(g, dtype=np.int64)
         out_p = np.zeros((len(g), 3))
         out_f = np.zeros((len(g), 3))
         out_n = np.zeros((len(g), 3))
         if len(g):
-            search.face_points(ix.tri, ix.nrm, ix.dirs, self.kappa, ix.face_body, self._rank,
-                               self._X, g, np.ascontiguousarray(beta, dtype=float), out_p,
-                               out_f, out_n)
+            facefit.face_points(self._problem, g, np.ascontiguousarray(beta, dtype=float),
+                                out_p, out_f, out_n)
         return out_p, out_f, out_n
 
     def _region(self, faces, beta, cells, count, possible, truncated, unresolved,
@@ -505,7 +504,7 @@ class Localizer:
     def refine_faces(self, g: np.ndarray, r2: np.ndarray, beta: np.ndarray):
         """Single-point fits of global faces ``g`` (K,) at the prepared q, from their relaxed
         residuals r2 (K,, non-decreasing) and coefficients beta (K, ncol)
-        (:func:`search.refine_faces`): residuals (K,) (never below the relaxed ones), world
+        (:func:`refine.refine_faces`): residuals (K,) (never below the relaxed ones), world
         points and forces (K, 3), and done (K,) bool: False for faces skipped because their
         relaxed residual exceeds the best fit before them by more than the tie band
         (residual: the relaxed one)."""
@@ -517,10 +516,10 @@ class Localizer:
         f_B = np.zeros((K, 3))
         done = np.zeros(K, dtype=np.bool_)
         if K:
-            search.refine_faces(*self._kernel_args(), g, np.ascontiguousarray(beta, dtype=float),
-                                self.refine_iters, self.refine_tol, out, p_B, f_B,
-                                np.ascontiguousarray(r2, dtype=float), self._refine_band,
-                                done)
+            refine_faces(self._problem, g, np.ascontiguousarray(beta, dtype=float),
+                         self.refine_iters, self.refine_tol,
+                         np.ascontiguousarray(r2, dtype=float), self._refine_band, out, p_B,
+                         f_B, done)
         X = self._X[ix.face_body[g]]
         R = X[:, :3, :3]
         p_W = np.einsum("kij,kj->ki", R, p_B) + X[:, :3, 3]

@@ -15,8 +15,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
-from touchloc.localize import search
 from touchloc.localize.estimate import Estimate, Hypothesis, Region, observability
+from touchloc.localize.facefit import point_residuals
 
 
 class ParticleFilter:
@@ -98,9 +98,8 @@ class ParticleFilter:
         m = dirs.shape[1] * (2 if loc.kappa > 0 else 1)
         r2 = np.zeros(self.P)
         self.beta = np.zeros((self.P, m))
-        search.point_residuals(loc._Mr, loc._t, loc._perp2, loc._rank,
-                               ix.face_body[self.face], np.ascontiguousarray(p), n,
-                               np.ascontiguousarray(dirs), loc.kappa, r2, self.beta)
+        point_residuals(loc._problem, ix.face_body[self.face], np.ascontiguousarray(p), n,
+                        np.ascontiguousarray(dirs), r2, self.beta)
         self.r2 = r2
         return r2
 

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 import trimesh
 
-from touchloc.localize import search
+from touchloc.localize.columns import Problem
 from touchloc.localize.contact import ContactModel
+from touchloc.localize.facefit import brute_force, node_bound
 from touchloc.localize.hierarchy import NODE_DIRS, build_tree, cached_tree, surface_hash
 from touchloc.localize.hygiene import buried_faces
+
+
+def _problem(Mr, t, perp2, rank, fb, T, dirs, N, kappa):
+    F = len(T)
+    return Problem(Mr, t, perp2, rank, np.tile(np.eye(4), (len(rank), 1, 1)), fb, T, N, dirs,
+                   np.ones(F), np.zeros(F, dtype=np.int64), float(kappa))
 
 
 def _sphereish(seed=0):
@@ -41,10 +48,10 @@ def test_bound_below_every_leaf(kind):
         t[0, :r] = rng.normal(size=r) * 2
         perp2, rank = np.array([0.3]), np.array([r])
         r2 = np.zeros(len(T))
-        search.brute_force(Mr, t, perp2, rank, fb, T, dirs, N, kappa, r2)
+        P = _problem(Mr, t, perp2, rank, fb, T, dirs, N, kappa)
+        brute_force(P, r2)
         for nd in rng.choice(tree.n_nodes, size=40, replace=False):
-            b = search.node_bound(Mr, t, perp2, rank, 0, tree.corners[nd], tree.dirs[nd],
-                                  tree.ndir[nd], kappa > 0)
+            b = node_bound(P, 0, tree.corners[nd], tree.dirs[nd], tree.ndir[nd])
             leaves = r2[tree.faces(nd)]
             assert b <= leaves.min() * (1 + 1e-9) + 1e-12
 

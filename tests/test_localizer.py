@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from touchloc.localize import Localizer, RobotModel, kinematics, search
+from touchloc.localize import Localizer, RobotModel, kinematics
 from touchloc.localize.bench_mesh import sample_contacts, truth_tau
 from touchloc.meshes import urdf_path
 
@@ -138,7 +138,6 @@ def test_budget_status_falls_back(model):
     tau = truth_tau(model, c, int(loc.index.bodies[c["bi"]]))[0]
     est = loc.localize(c["q"], tau, force=True)
     assert est.stats.get("fallback") == 1.0
-    assert search.BUDGET == 2
 
 
 def test_region_contains_its_unlisted_part(model):

@@ -1,7 +1,7 @@
-"""Single-point refinement of face fits (search.refine_faces, Localizer.refine_faces).
+"""Single-point refinement of face fits (refine.refine_faces, Localizer.refine_faces).
 
 Ground truth independent of the refinement: the point-contact residual of a given point
-(search.point_residuals, the particle filter's measurement model) and the contact that
+(facefit.point_residuals, the particle filter's measurement model) and the contact that
 generated τ.
 """
 
@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from touchloc.localize import Localizer, RobotModel, search
+from touchloc.localize import Localizer, RobotModel
 from touchloc.localize.bench_mesh import sample_contacts, truth_tau
+from touchloc.localize.facefit import brute_force, point_residuals
 from touchloc.meshes import urdf_path
 
 
@@ -28,11 +29,9 @@ def _point_r2(loc, g, p_B):
     n = len(P)
     r2 = np.zeros(n)
     beta = np.zeros((n, ix.dirs.shape[1]))
-    search.point_residuals(loc._Mr, loc._t, loc._perp2, loc._rank,
-                           np.full(n, ix.face_body[g], dtype=np.int64), P,
-                           np.repeat(ix.nrm[g][None], n, 0),
-                           np.ascontiguousarray(np.repeat(ix.dirs[g][None], n, 0)), 0.0, r2,
-                           beta)
+    point_residuals(loc._problem, np.full(n, ix.face_body[g], dtype=np.int64), P,
+                    np.repeat(ix.nrm[g][None], n, 0),
+                    np.ascontiguousarray(np.repeat(ix.dirs[g][None], n, 0)), r2, beta)
     return r2
 
 
@@ -44,7 +43,7 @@ def _noisy_best_faces(loc, c, rng, k):
     tau = truth_tau(loc.model, c, b)[0] + rng.normal(scale=0.05, size=loc.model.n_joints)
     loc.prepare(c["q"], tau)
     r2 = np.empty(len(ix.face_body))
-    search.brute_force(*loc._kernel_args(), r2)
+    brute_force(loc._problem, r2)
     return np.argsort(r2, kind="stable")[:k]
 
 

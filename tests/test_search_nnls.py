@@ -14,8 +14,10 @@ import pytest
 import trimesh
 from scipy.optimize import nnls as scipy_nnls
 
-from touchloc.localize import search
+from touchloc.localize.bnb import guess_node, node_key
+from touchloc.localize.columns import Problem, nnls_scratch
 from touchloc.localize.contact import ContactModel, cone_directions
+from touchloc.localize.facefit import brute_force, node_bound
 from touchloc.localize.hierarchy import build_tree
 from touchloc.localize.nnls import nnls_warm
 
@@ -96,7 +98,7 @@ def test_warm_node_bound_below_every_leaf(kind):
                 parent[c] = nd
     rng = np.random.default_rng(3)
     C = 8 * tree.dirs.shape[1] + 6
-    scratch = search._scratch(6, C)
+    scratch = nnls_scratch(6, C)
     xs = np.zeros(C)
     for _ in range(6):
         r = int(rng.integers(3, 7))
@@ -106,21 +108,20 @@ def test_warm_node_bound_below_every_leaf(kind):
         t[0, :r] = rng.normal(size=r) * 2
         perp2, rank = np.array([0.3]), np.array([r])
         r2 = np.zeros(len(T))
-        search.brute_force(Mr, t, perp2, rank, fb, T, dirs, N, kappa, r2)
+        P = Problem(Mr, t, perp2, rank, np.eye(4)[None], fb, T, N, dirs, np.ones(len(T)),
+                    np.zeros(len(T), dtype=np.int64), float(kappa))
+        brute_force(P, r2)
         for nd in rng.choice(np.flatnonzero(parent >= 0), size=60, replace=False):
             p = parent[nd]
             pact = np.zeros(6, dtype=np.int64)
-            _, pk = search._node_key(Mr, t, perp2, rank, 0, tree.corners[p], tree.dirs[p],
-                                     tree.ndir[p], soft, 0.0, pact, 0, *scratch[:1], xs,
-                                     *scratch[1:])
+            _, pk = node_key(P, 0, tree.corners[p], tree.dirs[p], tree.ndir[p], soft, 0.0,
+                             pact, 0, *scratch[:1], xs, *scratch[1:])
             act = np.zeros(6, dtype=np.int64)
-            ng = search._guess_node(pact, pk, tree.corners[p], tree.dirs[p], tree.ndir[p],
-                                    tree.corners[nd], tree.dirs[nd], tree.ndir[nd], act)
-            warm, _ = search._node_key(Mr, t, perp2, rank, 0, tree.corners[nd],
-                                       tree.dirs[nd], tree.ndir[nd], soft, 0.0, act, ng,
-                                       *scratch[:1], xs, *scratch[1:])
-            cold = search.node_bound(Mr, t, perp2, rank, 0, tree.corners[nd], tree.dirs[nd],
-                                     tree.ndir[nd], soft)
+            ng = guess_node(pact, pk, tree.corners[p], tree.dirs[p], tree.ndir[p],
+                            tree.corners[nd], tree.dirs[nd], tree.ndir[nd], act)
+            warm, _ = node_key(P, 0, tree.corners[nd], tree.dirs[nd], tree.ndir[nd], soft,
+                               0.0, act, ng, *scratch[:1], xs, *scratch[1:])
+            cold = node_bound(P, 0, tree.corners[nd], tree.dirs[nd], tree.ndir[nd])
             tt = float(t[0] @ t[0])
             assert abs(warm - cold) <= 1e-8 * tt + 1e-12
             leaves = r2[tree.faces(nd)]

@@ -36,7 +36,7 @@ from numba import njit
 from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
 from touchloc.localize.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
-from touchloc.localize.search import body_maps
+from touchloc.localize.bodymaps import body_maps
 
 
 def control_points(triangles: np.ndarray, spacing: float, rng: np.random.Generator,

@@ -1,0 +1,118 @@
+"""Compiled kinematics of one query: body poses, wrench-to-torque maps, their reduction.
+
+:func:`body_maps` is forward kinematics and the bodies' maps at one q (tested against
+:mod:`touchloc.localize.kinematics`, the reference); :func:`reduce_bodies` whitens each map by
+the noise and keeps its row space, so every face fit of a body is a problem of at most 6 rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def body_maps(q, X_PJ, joint_type, axis_J, q_index, parent, child_of_joint, ancestors, roots,
+              X_WB, A):
+    """Body poses X_WB (nb, 4, 4) and maps A (nb, n, 6) at q (n,): ``tau = A[b] @ (f_B, m_B)``
+    for a wrench in the body frame (N, N·m about the body origin). Same as
+    ``kinematics.wrench_to_torque`` at the body roots."""
+    L = X_PJ.shape[0]
+    n = q.shape[0]
+    X = np.empty((L, 4, 4))
+    M = np.empty((4, 4))
+    for i in range(L):
+        T = X_PJ[i].copy()
+        k = q_index[i]
+        if k >= 0:
+            for a in range(4):
+                for b in range(4):
+                    M[a, b] = 1.0 if a == b else 0.0
+            if joint_type[i] == 1:
+                x, y, z = axis_J[i, 0], axis_J[i, 1], axis_J[i, 2]
+                s, c = np.sin(q[k]), np.cos(q[k])
+                C = 1.0 - c
+                M[0, 0] = c + x * x * C
+                M[0, 1] = x * y * C - z * s
+                M[0, 2] = x * z * C + y * s
+                M[1, 0] = y * x * C + z * s
+                M[1, 1] = c + y * y * C
+                M[1, 2] = y * z * C - x * s
+                M[2, 0] = z * x * C - y * s
+                M[2, 1] = z * y * C + x * s
+                M[2, 2] = c + z * z * C
+            else:
+                for a in range(3):
+                    M[a, 3] = q[k] * axis_J[i, a]
+            T = T @ M
+        p = parent[i]
+        if p < 0:
+            X[i] = T
+        else:
+            X[i] = X[p] @ T
+    for bi in range(roots.shape[0]):
+        l = roots[bi]
+        X_WB[bi] = X[l]
+        for j in range(n):
+            for e in range(6):
+                A[bi, j, e] = 0.0
+            if not ancestors[l, j]:
+                continue
+            c = child_of_joint[j]
+            zw = np.zeros(3)
+            for a in range(3):
+                zw[a] = (X[c, a, 0] * axis_J[c, 0] + X[c, a, 1] * axis_J[c, 1]
+                         + X[c, a, 2] * axis_J[c, 2])
+            if joint_type[c] == 1:
+                lv = np.zeros(3)
+                for a in range(3):
+                    lv[a] = X[l, a, 3] - X[c, a, 3]
+                fr = np.array([zw[1] * lv[2] - zw[2] * lv[1], zw[2] * lv[0] - zw[0] * lv[2],
+                               zw[0] * lv[1] - zw[1] * lv[0]])
+                mr = zw
+            else:
+                fr = zw
+                mr = np.zeros(3)
+            for e in range(3):
+                sf = 0.0
+                sm = 0.0
+                for a in range(3):
+                    sf += X[l, a, e] * fr[a]
+                    sm += X[l, a, e] * mr[a]
+                A[bi, j, e] = sf
+                A[bi, j, 3 + e] = sm
+
+
+@njit(cache=True)
+def reduce_bodies(A, Linv, tau, rtol, Mr, t, perp2, rank):
+    """Whitened row-space reduction of every body: Mr (nb, 6, 6) (first rank rows used),
+    t (nb, 6), perp2 (nb,) = ||τ⊥||², rank (nb,). Returns the whitened ||τ||²."""
+    nb, n, _ = A.shape
+    tw = Linv @ tau
+    tt = 0.0
+    for i in range(n):
+        tt += tw[i] * tw[i]
+    for b in range(nb):
+        Aw = Linv @ A[b]
+        U, S, Vt = np.linalg.svd(Aw, full_matrices=False)
+        r = 0
+        if S.shape[0] > 0 and S[0] > 0:
+            for i in range(S.shape[0]):
+                if S[i] > rtol * S[0]:
+                    r += 1
+        rank[b] = r
+        proj = 0.0
+        for i in range(6):
+            t[b, i] = 0.0
+            for e in range(6):
+                Mr[b, i, e] = 0.0
+        for i in range(r):
+            s = 0.0
+            for a in range(n):
+                s += U[a, i] * tw[a]
+            t[b, i] = s
+            proj += s * s
+            for e in range(6):
+                Mr[b, i, e] = S[i] * Vt[i, e]
+        perp2[b] = max(tt - proj, 0.0)
+    return tt
