@@ -1,0 +1,110 @@
+"""sample_contact: τ against PyBullet's own Jacobian; the localizer recovers its contacts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from touchloc.localize import Localizer, RobotModel, sample_contact
+from touchloc.meshes import urdf_path
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return RobotModel.from_urdf(urdf_path("panda"), surface="collision")
+
+
+def test_tau_is_pybullet_jacobian_transpose_force(panda):
+    c = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(str(urdf_path("panda")), useFixedBase=True, physicsClientId=c)
+        info = [p.getJointInfo(body, i, physicsClientId=c)
+                for i in range(p.getNumJoints(body, physicsClientId=c))]
+        link_index = {i[12].decode(): i[0] for i in info}
+        movable = [i[0] for i in info if i[2] != p.JOINT_FIXED]
+        rng = np.random.default_rng(3)
+        links = set()
+        for _ in range(12):
+            ct = sample_contact(panda, rng)
+            links.add(ct.link)
+            for k, j in enumerate(movable):
+                p.resetJointState(body, j, float(ct.q[k]), physicsClientId=c)
+            li = link_index[ct.link]
+            # calculateJacobian takes the point in the link's (URDF) frame
+            pos, orn = p.getLinkState(body, li, computeForwardKinematics=True,
+                                      physicsClientId=c)[4:6]
+            R = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
+            p_L = R.T @ (ct.p_W - np.array(pos))
+            zeros = [0.0] * len(movable)
+            J, _ = p.calculateJacobian(body, li, p_L.tolist(), ct.q.tolist(), zeros, zeros,
+                                       physicsClientId=c)
+            # PyBullet's link states are single precision: 1e-8 m on p_L
+            np.testing.assert_allclose(ct.tau, np.array(J).T @ ct.f_W, atol=1e-5)
+        assert len(links) >= 3
+    finally:
+        p.disconnect(c)
+
+
+def test_contact_is_on_the_surface_pushing_inward_inside_the_cone(panda):
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        ct = sample_contact(panda, rng, friction=0.3, force=(5.0, 8.0))
+        b = panda.bodies[panda.body_index(ct.link)]
+        assert b.name == ct.body and b.links[b.face_link[ct.face]] == ct.link
+        fn = -ct.f_W @ ct.n_W
+        ft = np.linalg.norm(ct.f_W + fn * ct.n_W)
+        assert fn > 0 and ft <= 0.3 * fn + 1e-12
+        assert 5.0 - 1e-9 <= np.linalg.norm(ct.f_W) <= 8.0 + 1e-9
+        # τ is the model's own torque of that force at that point
+        np.testing.assert_allclose(ct.tau, panda.torque(ct.q, ct.link, ct.p_W, ct.f_W),
+                                   atol=1e-10)
+
+
+def test_link_option_and_bad_input(panda):
+    rng = np.random.default_rng(5)
+    assert all(sample_contact(panda, rng, link="panda_link5").link == "panda_link5"
+               for _ in range(5))
+    q = np.full(panda.n_joints, 0.3)
+    np.testing.assert_array_equal(sample_contact(panda, rng, q=q).q, q)
+    with pytest.raises(ValueError, match="unknown or static link"):
+        sample_contact(panda, rng, link="nope")
+    with pytest.raises(ValueError, match="friction"):
+        sample_contact(panda, rng, friction=-1.0)
+    with pytest.raises(ValueError, match="force"):
+        sample_contact(panda, rng, force=(30.0, 5.0))
+    with pytest.raises(ValueError, match="shape"):
+        sample_contact(panda, rng, q=np.zeros(3))
+
+
+def test_localizer_recovers_noise_free_contacts(panda):
+    """Links moved by 6+ joints: the contact point itself (to a few mm: coplanar faces).
+    Every link: an exact fit, and the true face inside the region (fewer joints leave a family
+    of exact fits along the link, DESIGN §3)."""
+    loc = Localizer(panda)
+    rng = np.random.default_rng(6)
+    for link in ("panda_link6", "panda_link7", "panda_hand"):
+        for _ in range(4):
+            ct = sample_contact(panda, rng, link=link, force=(10.0, 30.0))
+            est = loc.localize(ct.q, ct.tau)
+            assert est.detected and est.observability[link] == "unique"
+            assert est.best.link == link
+            assert np.linalg.norm(est.best.point_world - ct.p_W) < 5e-3
+    for _ in range(10):
+        ct = sample_contact(panda, rng)
+        est = loc.localize(ct.q, ct.tau, force=True)
+        assert est.best.residual <= 1e-9 * max(est.statistic, 1.0)
+        assert est.region.contains_face(ct.body, ct.face)
+
+
+def test_occluded_ray():
+    import trimesh
+
+    from touchloc.localize.sample import occluded
+
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    T = box.vertices[box.faces]
+    top = int(np.flatnonzero(box.face_normals[:, 2] > 0.9)[0])
+    p_top = T[top].mean(axis=0)
+    assert not occluded(T, p_top, [0.0, 0.0, 1.0], skip=top)  # out into free space
+    assert occluded(T, p_top, [0.0, 0.0, -1.0], skip=top)  # through the box's bottom
