@@ -124,7 +124,7 @@ def _snapshots(env, est, tc: dict) -> dict:
     close.view = u.sim.client.computeViewMatrix(
         cameraEyePosition=eye.tolist(), cameraTargetPosition=list(map(float, centre)),
         cameraUpVector=[0.0, 0.0, 1.0])
-    region = np.asarray(est.region) if est is not None and est.best is not None else None
+    region = np.asarray(est.region) if est is not None and est.localized else None
     dots = []
     if region is not None and len(region):
         # a few region points as tiny visual-only spheres (TinyRenderer draws no debug lines)

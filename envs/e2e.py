@@ -86,7 +86,7 @@ def press_trial(
     p_true = (w[:, None] * np.array([c.p_WC for c in on])).sum(0) / w.sum()
     force = float(np.linalg.norm(sum(c.f_W for c in pts)))
     est = localizer.localize(q, tau_hat)
-    if est.best is None:
+    if not est.localized:
         return PressResult(link, true_link, None, False, p_true, None, np.inf, force, False,
                            len(by_link))
     err = float(np.linalg.norm(est.best.point_world - p_true))

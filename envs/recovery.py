@@ -519,7 +519,7 @@ class RecoveryEnv(gym.Env):
             self._set_contact(tc["link"], tc["p_W"], tc["n_W"], tc["force"], 1.0)
         elif self.localization == "estimate" and self.detected:
             est = self.localizer.localize(self.arm.q, self.tau)
-            if est.best is not None:
+            if est.localized:
                 # of the exact ties, the first whose obstacle side is not where the arm has
                 # been without touching anything (nor at the goal)
                 X = free_poses(self._trail_X, self._goal_X)

@@ -9,10 +9,10 @@ Public interface (DESIGN §5)::
 """
 
 from touchloc.localize.contact import ContactModel
-from touchloc.localize.estimate import Estimate, Hypothesis, Region
+from touchloc.localize.estimate import Estimate, Hypothesis, NotDetected, Region
 from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import Body, RobotModel, with_edge_faces
 from touchloc.localize.sample import Contact, sample_contact
 
-__all__ = ["Body", "Contact", "ContactModel", "Estimate", "Hypothesis", "Localizer", "Region",
-           "RobotModel", "sample_contact", "with_edge_faces"]
+__all__ = ["Body", "Contact", "ContactModel", "Estimate", "Hypothesis", "Localizer", "NotDetected",
+           "Region", "RobotModel", "sample_contact", "with_edge_faces"]

@@ -17,7 +17,13 @@ class Hypothesis:
     """One single-contact explanation of τ: a face of a link, a point, a force (world frame).
 
     residual is the whitened squared residual (chi-square distributed for the true face);
-    p_value its upper tail under chi-square with n degrees of freedom.
+    p_value its upper tail under chi-square with n degrees of freedom; confidence the link's
+    share of the posterior mass (:attr:`Estimate.evidence`, its ``hi``; the particle filter:
+    its particles' share on the link). 1 means no other link explains τ; an exact fit can
+    have a low confidence when other links fit exactly too (a link moved by few joints,
+    ``Estimate.observability``). The hierarchical search weighs faces it did not resolve at
+    their bound, so its confidence lies within :meth:`Estimate.link_share`'s bounds of the
+    exact share (brute force's).
     """
 
     link: str
@@ -96,8 +102,9 @@ class _Unlisted(Mapping):
 class Region:
     """Where the contact may be: every face whose fit is under the noise threshold.
 
-    Entries (M of them) are faces whose fit was evaluated and is under the threshold
-    (certified) and, for the hierarchical search, *cells*: face clusters no larger than the
+    Entries (M of them: ``len(region)``, the rows of ``np.asarray(region)``) are faces whose
+    fit was evaluated and is under the threshold (certified) and, for the hierarchical
+    search, *cells*: face clusters no larger than the
     localizer's ``region_resolution`` whose certified lower bound is under the threshold but
     whose faces were not evaluated one by one. points (M, 3) world contact points (a cell's
     area-weighted centroid), links (M,) link names, faces (M,) face ids within their body (a
@@ -123,7 +130,8 @@ class Region:
     possible: int = 0
 
     def __len__(self) -> int:
-        return self.count
+        """Entries listed: the rows of ``np.asarray(region)`` (``count`` counts faces)."""
+        return len(self.points)
 
     def __array__(self, dtype=None, copy=None):
         return self.points if dtype is None else self.points.astype(dtype)
@@ -168,31 +176,72 @@ class Region:
         return bool(u is not None and np.any(u == face))
 
 
+class NotDetected(LookupError):
+    """``Estimate.best`` of an estimate that holds no answer: nothing was detected and the
+    localizer was not asked to fit anyway (``localize(..., force=True)``)."""
+
+
 @dataclass
 class Estimate:
     """What the localizer concluded from one (q, τ).
 
+    detected: the χ² test fired. localized: the localizer searched (detected, or forced) and
+    ``best`` holds its answer; reading ``best`` of an estimate that is not localized raises
+    :class:`NotDetected` (check ``est.detected`` first, or localize with ``force=True``).
     best: the answer (per the localizer's ``select``); optimum: the minimum of the relaxed
     face fit (each face's cone over its three corners, what both searches certify; the same
     as best with ``select="residual"`` and ``refine=False``); hypotheses: best first, then
     the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
     single-point fits, residuals, points and forces those of the single-point fits; the
     face's relaxation also fits wrenches no single contact makes, see
-    :func:`refine.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
-    posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
-    threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
+    :func:`refine.refine_faces`); evidence: per link, (lo, hi) its posterior mass
+    (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region threshold) counting
+    only faces fitted (lo) and also faces the search bounded but did not fit, at their bound
+    (hi), both divided by the total of hi; Hypothesis.confidence is ``hi``.
     """
 
     detected: bool
     statistic: float
     threshold: float
-    best: Hypothesis | None
+    _best: Hypothesis | None
     hypotheses: list[Hypothesis]
     region: Region
     observability: dict[str, str]
     stats: dict[str, float] = field(default_factory=dict)
     optimum: Hypothesis | None = None
     evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    @property
+    def localized(self) -> bool:
+        """The localizer searched (detected, or forced) and :attr:`best` holds its answer."""
+        return self._best is not None
+
+    @property
+    def best(self) -> Hypothesis:
+        """The answer; :class:`NotDetected` when the estimate is not :attr:`localized`."""
+        if self._best is None:
+            raise NotDetected(
+                f"nothing detected (statistic {self.statistic:.4g} <= threshold "
+                f"{self.threshold:.4g}): check est.detected, or localize(q, tau, force=True) "
+                "for the best fit anyway")
+        return self._best
+
+    @best.setter
+    def best(self, h: Hypothesis) -> None:
+        self._best = h
+
+    def link_share(self, link: str) -> tuple[float, float]:
+        """Bounds (lo, hi) of ``link``'s exact share of the posterior mass (what brute force
+        reports): its fitted mass against every other link's bound, and its bound against
+        every other link's fitted mass (:attr:`evidence`). (0, 0) for a link without mass."""
+        if link not in self.evidence:
+            return 0.0, 0.0
+        lo_k, hi_k = self.evidence[link]
+        lo_o = sum(v[0] for k, v in self.evidence.items() if k != link)
+        hi_o = sum(v[1] for k, v in self.evidence.items() if k != link)
+        lo = lo_k / (lo_k + hi_o) if lo_k + hi_o > 0 else 0.0
+        hi = hi_k / (hi_k + lo_o) if hi_k + lo_o > 0 else 0.0
+        return float(lo), float(hi)
 
 
 def observability(rank: int) -> str:

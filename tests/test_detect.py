@@ -31,7 +31,7 @@ def test_contact_is_detected_and_localizer_agrees(planar_model):
     loc = Localizer(planar_model, noise_std=0.01, strategy="brute-force")
     q = np.array([0.3, -0.5, 0.9])
     quiet = loc.localize(q, np.array([0.004, -0.003, 0.002]))
-    assert not quiet.detected and quiet.best is None
+    assert not quiet.detected and not quiet.localized
     tau = planar_model.torque(q, "link3", *_point_and_force(planar_model, q))
     est = loc.localize(q, tau)
     assert est.detected and est.best.link == "link3"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from touchloc.localize import Localizer, RobotModel, kinematics
+from touchloc.localize import Localizer, NotDetected, RobotModel, kinematics
 from touchloc.localize.bench_mesh import sample_contacts, truth_tau
 from touchloc.meshes import urdf_path
 
@@ -128,7 +128,9 @@ def test_bad_input(model, locs):
     with pytest.raises(ValueError, match="strategy"):
         Localizer(model, strategy="nope")
     est = H.localize(np.zeros(n), np.zeros(n))
-    assert not est.detected and est.best is None
+    assert not est.detected and not est.localized
+    with pytest.raises(NotDetected, match="nothing detected"):
+        _ = est.best.link
 
 
 def test_budget_status_falls_back(model):
