@@ -241,6 +241,23 @@ class Localizer:
         est.stats["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return est
 
+    def warm_up(self) -> None:
+        """Load the compiled kernels now instead of at the first :meth:`localize` (numba's
+        start-up in a fresh process, ~0.3–1 s: its caches, ``__pycache__`` beside the
+        modules, hold the machine code, not the loaded state). Two throwaway queries (a
+        push on one face of the last body, and a τ no single contact explains); the particle
+        filter is reset afterwards."""
+        n = self.model.n_joints
+        q = np.zeros(n)
+        k = int(self.index.bodies[-1])
+        body = self.model.bodies[k]
+        _, A = self.model.body_poses(q)
+        f_B = -20.0 * body.normals[0]
+        tau = A[k] @ np.concatenate([f_B, np.cross(body.triangles[0].mean(axis=0), f_B)])
+        for t in (np.ones(n), tau):
+            self.localize(q, t, force=True)
+        self.reset()
+
     def update(self, q: np.ndarray, tau: np.ndarray) -> Estimate:
         """One step of the particle filter on a stream of measurements (strategy 'particle').
 
