@@ -6,6 +6,16 @@ Public interface (DESIGN §5)::
     loc = Localizer(model, friction=0.5, noise_std=0.05)
     c = sample_contact(model, np.random.default_rng(0))  # q, tau and the truth
     est = loc.localize(c.q, c.tau)
+
+Modules, lowest first: ``urdf``, ``kinematics`` (the chain and its Jacobians), ``surface``,
+``model`` (RobotModel: bodies and faces; ``load_model``), ``contact`` (contact models),
+``sample`` (``sample_contact``), ``detect`` (the χ² test), ``hygiene`` (buried faces),
+``hierarchy`` (per-body face trees), ``index`` (all bodies' faces and trees concatenated),
+``nnls`` (the compiled solver), ``bodymaps`` (kinematics of one query), ``columns`` (the
+query's Problem and its generator columns), ``facefit`` (brute force, given faces and points),
+``heap``, ``bnb`` (branch and bound), ``refine`` (single-point fits), ``estimate`` (Estimate,
+Hypothesis, Region), ``particle`` (the particle filter), ``localizer`` (Localizer,
+``from_settings``), ``freespace`` (ties known free space rules out).
 """
 
 from touchloc.localize.contact import ContactModel

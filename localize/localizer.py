@@ -61,25 +61,39 @@ TIE_RANK = 5
 class Localizer:
     """Localize single contacts on a :class:`RobotModel` from joint torques.
 
-    friction: Coulomb μ (0 for frictionless contacts); noise_std: torque noise (N·m, scalar,
-    per joint, or covariance); strategy: 'hierarchical' | 'brute-force' | 'particle';
-    contact: override the contact model ('frictionless' | 'friction' | 'soft');
-    false_alarm_rate: of the detector; confidence: coverage level of ``est.region``;
-    n_hypotheses: ranked alternatives returned; max_region: cap on region entries listed;
-    select: 'evidence' (the body with the largest posterior mass, then its best face) or
-    'residual' (the minimum-residual face); region_resolution (m): region cells this small
-    are not refined to faces; region_budget: NNLS solves the hierarchical search may spend
-    after its first face (the rest of the ranked hypotheses, then describing the region with
-    what is left), family_budget: the same when the best face
-    lies on a body moved by fewer than 5 joints (its region is a family spread over the
-    link, thousands of faces: reported as clusters, ``region.possible``, not refined);
-    hygiene: drop buried faces; leaf_size: faces
-    per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
-    options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
-    faces (and their exact ties) of the relaxed fit by their single-point fits
-    (:func:`refine.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
-    gains less than ``refine_tol``), the same in both searches; ``est.stats
-    ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
+    :param model: the robot (kinematics and the surfaces a contact can touch).
+    :param friction: Coulomb μ of the contacts (0: frictionless).
+    :param noise_std: torque noise, N·m: a scalar, one per joint (n,) or a covariance (n, n).
+    :param strategy: 'hierarchical' (certified branch and bound, the default), 'brute-force'
+        (every face, the reference) or 'particle' (a contact particle filter, the baseline).
+    :param contact: override the contact model: 'frictionless' | 'friction' | 'soft'.
+    :param cone_edges: generators of the linearized friction cone (circumscribing it).
+    :param torsion: m, the soft contact's torsional moment per unit normal force.
+    :param false_alarm_rate: of the χ² detector, per query.
+    :param confidence: coverage level of ``est.region`` (the region's χ² threshold).
+    :param n_hypotheses: ranked alternatives returned in ``est.hypotheses``.
+    :param max_region: cap on the region entries listed point by point.
+    :param select: 'residual' (the minimum-residual face) or 'evidence' (the body with the
+        largest posterior mass, then its best face).
+    :param region_resolution: m; region cells this small are not refined to faces.
+    :param region_budget: NNLS solves the hierarchical search may spend after its first face
+        (the rest of the ranked hypotheses, then describing the region with what is left).
+    :param family_budget: the same when the best face lies on a body moved by fewer than 5
+        joints (its region is a family spread over the link, thousands of faces: reported as
+        clusters, ``region.possible``, not refined).
+    :param hygiene: drop faces buried inside another part of their body.
+    :param leaf_size: faces per tree leaf.
+    :param use_cache: keep trees and hygiene masks on disk (``$TOUCHLOC_CACHE`` or
+        ``~/.cache/touchloc``); a cold build shows a progress bar on a terminal.
+    :param heap_budget: capacity of the search's heap and face pool (a run that fills them
+        falls back to brute force, ``est.stats["fallback"]``).
+    :param particle: keyword options of :class:`particle.ParticleFilter`.
+    :param refine: re-rank the ``n_hypotheses`` best faces (and their exact ties) of the
+        relaxed fit by their single-point fits (:func:`refine.refine_faces`), the same in
+        both searches; ``est.stats["refine_certified"]`` is 1 when the refined best is also
+        certified best over every face.
+    :param refine_iters: at most this many refinement rounds per face.
+    :param refine_tol: stop refining a face when a round gains less (whitened, squared).
     """
 
     def __init__(
