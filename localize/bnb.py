@@ -99,8 +99,8 @@ class Scratch(NamedTuple):
 
 
 @njit(cache=True)
-def node_key(P, b, corners, ndirs, ndir, soft, quant, act, nact, An, x, norms, res, w, pas,
-             blk, idx, Lm, y, z):
+def node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, act, nact, An, x,
+             norms, res, w, pas, blk, idx, Lm, y, z):
     """A node's bound, its NNLS part rounded *down* to a multiple of ``quant`` (> 0): still a
     lower bound, and nodes that all fit exactly (families of ties on links with few joints)
     get bit-equal keys, so that the deeper-first tie rule dives instead of sweeping the whole
@@ -108,11 +108,10 @@ def node_key(P, b, corners, ndirs, ndir, soft, quant, act, nact, An, x, norms, r
 
     ``act[:nact]``: guessed passive columns (warm start, :func:`nnls.nnls_warm`),
     overwritten by the final ones. Returns (key, final nact)."""
-    t, perp2 = P.t, P.perp2
-    r = P.rank[b]
+    r = rank[b]
     if r == 0:
         return perp2[b], 0
-    nc = node_cols(P.Mr[b], 6, corners, ndirs, ndir, soft, An)
+    nc = node_cols(Mr[b], 6, corners, ndirs, ndir, soft, An)
     v, k = nnls_warm6(An, nc, t[b], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
     # margin for a solve stopped short of the optimum by nearly dependent columns (≲ 1e-10
     # of ||t||² measured): a bound must never exceed the true projection distance
@@ -246,8 +245,9 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     for i in range(roots.shape[0]):
         nd = roots[i]
         b = face_body[start[nd]]
-        key, nact[nd] = node_key(Pr, b, corners[nd], ndirs[nd], ndir[nd], soft, quant, act[nd],
-                                 0, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+        key, nact[nd] = node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft,
+                                 quant, act[nd], 0, An, x, norms, res, w, pas, blk, idx, Lm,
+                                 y, z)
         if rank[b] > 0:
             solves += 1
         size = push(hk, hd, hi, size, key, depth[nd], nd)
@@ -327,9 +327,9 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
                 ch = child[nd, c]
                 ng = guess_node(act[nd], nact[nd], corners[nd], ndirs[nd], ndir[nd],
                                  corners[ch], ndirs[ch], ndir[ch], act[ch])
-                val, nact[ch] = node_key(Pr, b, corners[ch], ndirs[ch], ndir[ch], soft, quant,
-                                         act[ch], ng, An, x, norms, res, w, pas, blk, idx,
-                                         Lm, y, z)
+                val, nact[ch] = node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch], ndir[ch],
+                                         soft, quant, act[ch], ng, An, x, norms, res, w,
+                                         pas, blk, idx, Lm, y, z)
                 if r > 0:
                     solves += 1
                 # a child's bound can only tighten its parent's: keep the larger (rounding)

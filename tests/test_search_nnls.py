@@ -114,13 +114,14 @@ def test_warm_node_bound_below_every_leaf(kind):
         for nd in rng.choice(np.flatnonzero(parent >= 0), size=60, replace=False):
             p = parent[nd]
             pact = np.zeros(6, dtype=np.int64)
-            _, pk = node_key(P, 0, tree.corners[p], tree.dirs[p], tree.ndir[p], soft, 0.0,
-                             pact, 0, *scratch[:1], xs, *scratch[1:])
+            _, pk = node_key(Mr, t, perp2, rank, 0, tree.corners[p], tree.dirs[p],
+                             tree.ndir[p], soft, 0.0, pact, 0, *scratch[:1], xs, *scratch[1:])
             act = np.zeros(6, dtype=np.int64)
             ng = guess_node(pact, pk, tree.corners[p], tree.dirs[p], tree.ndir[p],
                             tree.corners[nd], tree.dirs[nd], tree.ndir[nd], act)
-            warm, _ = node_key(P, 0, tree.corners[nd], tree.dirs[nd], tree.ndir[nd], soft,
-                               0.0, act, ng, *scratch[:1], xs, *scratch[1:])
+            warm, _ = node_key(Mr, t, perp2, rank, 0, tree.corners[nd], tree.dirs[nd],
+                               tree.ndir[nd], soft, 0.0, act, ng, *scratch[:1], xs,
+                               *scratch[1:])
             cold = node_bound(P, 0, tree.corners[nd], tree.dirs[nd], tree.ndir[nd])
             tt = float(t[0] @ t[0])
             assert abs(warm - cold) <= 1e-8 * tt + 1e-12
