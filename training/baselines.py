@@ -34,9 +34,9 @@ import numpy as np
 from numba import njit
 
 from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
+from touchloc.localize.bodymaps import body_maps
 from touchloc.localize.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
-from touchloc.localize.bodymaps import body_maps
 
 
 def control_points(triangles: np.ndarray, spacing: float, rng: np.random.Generator,
