@@ -3,10 +3,10 @@
 Strategies (DESIGN §3, §5):
 
 - ``hierarchical`` (default): certified best-first branch and bound over per-body face
-  hierarchies (:mod:`hierarchy`, :func:`search.branch_and_bound`). Faces leave the search in
+  hierarchies (:mod:`hierarchy`, :func:`bnb.branch_and_bound`). Faces leave the search in
   exact residual order, so the best face, the ranked hypotheses and the region are those of
   brute force, at a small fraction of the NNLS solves.
-- ``brute-force``: every face, the reference (:func:`search.brute_force`).
+- ``brute-force``: every face, the reference (:func:`facefit.brute_force`).
 - ``particle``: a contact particle filter (:mod:`particle`), the baseline; it also takes a
   stream of measurements through :meth:`Localizer.update`.
 
@@ -16,7 +16,7 @@ Faces buried inside another part of their body are dropped first (``hygiene=True
 Both searches rank faces by their *relaxed* fit (forces at the three corners: the convex
 hull of the face's point contacts, which also holds wrenches no single contact makes, a
 torsion about the normal up to ~μ·|f|·size). With ``refine=True`` (default) the best of them
-are re-ranked by their single-point fits (:func:`search.refine_faces`), the same faces by the
+are re-ranked by their single-point fits (:func:`refine.refine_faces`), the same faces by the
 same rule in both searches: on Panda's visual meshes (40 % of link 5's area in faces over
 2 cm) this picks the right link more often and reports the point on the face.
 """
@@ -25,21 +25,29 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.special import chdtrc
 from scipy.stats import chi2
 
-from touchloc.localize import search
+from touchloc.localize import bnb, facefit
+from touchloc.localize.bnb import Nodes, Scratch
+from touchloc.localize.bodymaps import body_maps, reduce_bodies
 from touchloc.localize.checks import as_vector
-from touchloc.localize.contact import ContactModel, cone_directions
+from touchloc.localize.columns import Problem
+from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
-from touchloc.localize.hierarchy import cached_tree
-from touchloc.localize.hygiene import cached_buried
-from touchloc.localize.model import RobotModel
+from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
+from touchloc.localize.index import build_index
+from touchloc.localize.model import RobotModel, load_model
+from touchloc.localize.particle import ParticleFilter
+from touchloc.localize.refine import refine_faces
 
 STRATEGIES = ("hierarchical", "brute-force", "particle")
+#: the settings of :func:`from_settings` that make the model (:meth:`RobotModel.from_urdf`)
+MODEL_OPTIONS = ("surface", "in_plane", "edges")
 SELECTS = ("residual", "evidence")
 DEFAULT_SELECT = "residual"
 # exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
@@ -50,326 +58,42 @@ MAX_TIES = 64
 TIE_RANK = 5
 
 
-@dataclass
-class Hypothesis:
-    """One single-contact explanation of τ: a face of a link, a point, a force (world frame).
-
-    residual is the whitened squared residual (chi-square distributed for the true face);
-    p_value its upper tail under chi-square with n degrees of freedom.
-    """
-
-    link: str
-    body: str
-    face: int
-    residual: float
-    point_world: np.ndarray
-    normal_world: np.ndarray
-    force_world: np.ndarray
-    p_value: float
-    confidence: float = float("nan")
-
-
-class _Unlisted(Mapping):
-    """The part of a region that is not listed point by point, resolved on first use (the
-    search only records ids; building per-body face lists of clusters that can hold tens
-    of thousands of faces cost more than the search itself).
-
-    As a mapping: body name → face ids (k,) (``Region.unresolved``). :meth:`near` tests a
-    world point against the clusters' boxes and the faces' bounding spheres.
-    """
-
-    def __init__(self, loc: Localizer, faces: np.ndarray, nodes: np.ndarray) -> None:
-        self._loc = loc
-        self._faces = faces  # global face ids
-        self._nodes = nodes  # global node ids: cells and clusters left in the heap
-        self._X = loc._X.copy()
-        self._dict: dict[str, np.ndarray] | None = None
-
-    def _get(self) -> dict[str, np.ndarray]:
-        if self._dict is None:
-            loc = self._loc
-            self._dict = loc._by_body(np.concatenate([self._faces,
-                                                      loc._node_faces(self._nodes)]))
-        return self._dict
-
-    def __getitem__(self, key):
-        return self._get()[key]
-
-    def __iter__(self):
-        return iter(self._get())
-
-    def __len__(self) -> int:
-        return len(self._get())
-
-    def near(self, link: str, p_W: np.ndarray, tol: float) -> bool:
-        """Is ``p_W`` within ``tol`` of a cluster (its box) or a face holding ``link``?"""
-        loc, ix = self._loc, self._loc.index
-        p = np.asarray(p_W, dtype=float)
-        if len(self._faces):
-            g = self._faces[loc._link_names[self._faces] == link]
-            if len(g):
-                X = self._X[ix.face_body[g]]
-                c = ix.tri[g].mean(axis=1)
-                rad = np.linalg.norm(ix.tri[g] - c[:, None], axis=2).max(axis=1)
-                cw = np.einsum("kij,kj->ki", X[:, :3, :3], c) + X[:, :3, 3]
-                if (np.linalg.norm(cw - p, axis=1) <= rad + tol).any():
-                    return True
-        for nd in self._nodes:
-            s, e = ix.start[nd], ix.end[nd]
-            if not (loc._link_names[s:e] == link).any():
-                continue
-            X = self._X[ix.face_body[s]]
-            C = ix.corners[nd] @ X[:3, :3].T + X[:3, 3]
-            E = np.stack([C[4] - C[0], C[2] - C[0], C[1] - C[0]])
-            L2 = np.maximum((E * E).sum(axis=1), 1e-300)
-            u = np.clip(E @ (p - C[0]) / L2, 0.0, 1.0)
-            if np.linalg.norm(p - C[0] - u @ E) <= tol:
-                return True
-        return False
-
-
-@dataclass
-class Region:
-    """Where the contact may be: every face whose fit is under the noise threshold.
-
-    Entries (M of them) are faces whose fit was evaluated and is under the threshold
-    (certified) and, for the hierarchical search, *cells*: face clusters no larger than the
-    localizer's ``region_resolution`` whose certified lower bound is under the threshold but
-    whose faces were not evaluated one by one. points (M, 3) world contact points (a cell's
-    area-weighted centroid), links (M,) link names, faces (M,) face ids within their body (a
-    cell's representative face), bodies (M,) body names, sizes (M,) faces per entry.
-
-    ``count`` counts the faces certified under the threshold (listed or not); ``possible``
-    the faces not evaluated that may still be under it (cells, and clusters left when the
-    search's region budget ran out): brute force's count lies in [count, count + possible].
-    ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
-    past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
-    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too.
-    """
-
-    points: np.ndarray
-    links: list[str]
-    faces: np.ndarray
-    count: int
-    truncated: bool
-    threshold: float
-    bodies: list[str] = field(default_factory=list)
-    unresolved: Mapping[str, np.ndarray] = field(default_factory=dict)
-    sizes: np.ndarray | None = None
-    possible: int = 0
-
-    def __len__(self) -> int:
-        return self.count
-
-    def __array__(self, dtype=None, copy=None):
-        return self.points if dtype is None else self.points.astype(dtype)
-
-    @property
-    def spread(self) -> float:
-        """Largest distance (m) of a region point from the region's mean."""
-        if len(self.points) == 0:
-            return 0.0
-        return float(np.linalg.norm(self.points - self.points.mean(axis=0), axis=1).max())
-
-    @property
-    def n_unresolved(self) -> int:
-        return int(sum(len(v) for v in self.unresolved.values()))
-
-    def summary(self) -> dict:
-        """Counts (certified, possible, unresolved), links (name → entries), spread (m)."""
-        links: dict[str, int] = {}
-        for lk in self.links:
-            links[lk] = links.get(lk, 0) + 1
-        return {"count": self.count, "possible": self.possible,
-                "unresolved": self.n_unresolved, "links": links, "spread_m": self.spread,
-                "truncated": self.truncated}
-
-    def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
-        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, or of a
-        part of the region not listed (a cluster's box, an unlisted face)?"""
-        sel = [i for i, lk in enumerate(self.links) if lk == link]
-        if sel:
-            d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
-            if d.min() <= tol:
-                return True
-        u = self.unresolved
-        return bool(isinstance(u, _Unlisted) and u.near(link, p_W, tol))
-
-    def contains_face(self, body: str, face: int) -> bool:
-        """Is face ``face`` of body ``body`` in the region (or in an unresolved cluster)?"""
-        for b, f in zip(self.bodies, self.faces):
-            if b == body and f == face:
-                return True
-        u = self.unresolved.get(body)
-        return bool(u is not None and np.any(u == face))
-
-
-@dataclass
-class Estimate:
-    """What the localizer concluded from one (q, τ).
-
-    best: the answer (per the localizer's ``select``); optimum: the minimum of the relaxed
-    face fit (each face's cone over its three corners, what both searches certify; the same
-    as best with ``select="residual"`` and ``refine=False``); hypotheses: best first, then
-    the rest in residual order (with ``refine``, the best relaxed faces re-ranked by their
-    single-point fits, residuals, points and forces those of the single-point fits; the
-    face's relaxation also fits wrenches no single contact makes, see
-    :func:`search.refine_faces`); evidence: per link, bounds (lo, hi) of its share of the
-    posterior mass (area-weighted Σ exp(−(r² − r²_min)/2) over faces under the region
-    threshold, normalized by the total upper bound); Hypothesis.confidence is ``hi``.
-    """
-
-    detected: bool
-    statistic: float
-    threshold: float
-    best: Hypothesis | None
-    hypotheses: list[Hypothesis]
-    region: Region
-    observability: dict[str, str]
-    stats: dict[str, float] = field(default_factory=dict)
-    optimum: Hypothesis | None = None
-    evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
-
-
-def _observability(rank: int) -> str:
-    # a link moved by k joints gives k equations for 5 unknowns (DESIGN §3)
-    return "unique" if rank >= 6 else ("finite" if rank == 5 else "family")
-
-
-@dataclass
-class SearchIndex:
-    """Every searched face of every body, concatenated in tree order, plus the trees' nodes.
-
-    bodies (nb,) indices into ``model.bodies``; face_body (F,) index into ``bodies``;
-    face_id (F,) face index within its body; tri (F, 3, 3), nrm (F, 3), dirs (F, m, 3) in the
-    body frame; area (F,); face_link (F,) link name index per body; node arrays as
-    :class:`hierarchy.Tree` with global ids; roots (nb,) root node per body; per node also
-    diag (N,) bounding-box diagonal (m), node_cen (N, 3) area-weighted centroid (body frame),
-    node_area (N,) and node_rep (N,) a representative global face.
-    """
-
-    bodies: np.ndarray
-    face_body: np.ndarray
-    face_id: np.ndarray
-    tri: np.ndarray
-    nrm: np.ndarray
-    dirs: np.ndarray
-    area: np.ndarray
-    roots: np.ndarray
-    start: np.ndarray
-    end: np.ndarray
-    child: np.ndarray
-    depth: np.ndarray
-    corners: np.ndarray
-    ndirs: np.ndarray
-    ndir: np.ndarray
-    dropped_buried: dict[str, int]
-    diag: np.ndarray = None
-    node_cen: np.ndarray = None
-    node_area: np.ndarray = None
-    node_rep: np.ndarray = None
-
-
-def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
-                leaf_size: int = 4, use_cache: bool = True, trees: bool = True) -> SearchIndex:
-    """Concatenate every body's searchable faces (buried ones dropped) and their trees."""
-    parts = []
-    dropped = {}
-    n_off = 0
-    f_off = 0
-    for k, body in enumerate(model.bodies):
-        T, N = body.triangles, body.normals
-        ok = np.isfinite(T).all(axis=(1, 2)) & np.isfinite(N).all(axis=1)
-        if hygiene and body.n_faces:
-            bur = cached_buried(T, N, use_cache=use_cache)
-            ok &= ~bur
-            dropped[body.name] = int(bur.sum())
-        keep = np.flatnonzero(ok)
-        if len(keep) == 0:
-            continue
-        if trees:
-            tree = cached_tree(T[keep], N[keep], contact, leaf_size=leaf_size,
-                               use_cache=use_cache)
-            perm = keep[tree.perm]
-        else:
-            tree, perm = None, keep
-        parts.append((k, perm, tree, n_off, f_off))
-        n_off += tree.n_nodes if tree is not None else 0
-        f_off += len(perm)
-    if not parts:
-        raise ValueError("no searchable faces: every body's surface is empty or buried")
-    cat = np.concatenate
-    face_body = cat([np.full(len(p), i, dtype=np.int64) for i, (_, p, _, _, _) in
-                     enumerate(parts)])
-    face_id = cat([p for _, p, _, _, _ in parts]).astype(np.int64)
-    tri = np.ascontiguousarray(cat([model.bodies[k].triangles[p] for k, p, _, _, _ in parts]))
-    nrm = np.ascontiguousarray(cat([model.bodies[k].normals[p] for k, p, _, _, _ in parts]))
-    area = cat([model.bodies[k].areas[p] for k, p, _, _, _ in parts])
-    dirs = np.ascontiguousarray(cone_directions(nrm, contact))
-    if trees:
-        def node_cat(attr, shift=None):
-            out = []
-            for _, _, tr, no, fo in parts:
-                a = getattr(tr, attr)
-                if shift == "node":
-                    a = np.where(a >= 0, a + no, -1)
-                elif shift == "face":
-                    a = a + fo
-                out.append(a)
-            return np.ascontiguousarray(cat(out))
-
-        roots = np.array([no for _, _, _, no, _ in parts], dtype=np.int64)
-        start, end = node_cat("start", "face"), node_cat("end", "face")
-        child, depth = node_cat("child", "node"), node_cat("depth")
-        corners, ndirs, ndir = node_cat("corners"), node_cat("dirs"), node_cat("ndir")
-    else:
-        z = np.zeros(0, dtype=np.int64)
-        roots, start, end, depth, ndir = z, z, z, z, z
-        child = np.zeros((0, 2), dtype=np.int64)
-        corners, ndirs = np.zeros((0, 8, 3)), np.zeros((0, 8, 3))
-    # per-node area, centroid and size from prefix sums over the (contiguous) face ranges
-    cen = tri.mean(axis=1)
-    cs_a = np.concatenate([[0.0], np.cumsum(area)])
-    cs_c = np.vstack([np.zeros((1, 3)), np.cumsum(area[:, None] * cen, axis=0)])
-    cs_u = np.vstack([np.zeros((1, 3)), np.cumsum(cen, axis=0)])
-    node_area = cs_a[end] - cs_a[start]
-    cnt = np.maximum(end - start, 1)[:, None]
-    safe = np.where(node_area > 0, node_area, 1.0)[:, None]
-    node_cen = np.where(node_area[:, None] > 0, (cs_c[end] - cs_c[start]) / safe,
-                        (cs_u[end] - cs_u[start]) / cnt)
-    diag = np.linalg.norm(corners[:, 7] - corners[:, 0], axis=1) if len(corners) else \
-        np.zeros(0)
-    return SearchIndex(
-        bodies=np.array([k for k, _, _, _, _ in parts], dtype=np.int64), face_body=face_body,
-        face_id=face_id, tri=tri, nrm=nrm, dirs=dirs, area=area, roots=roots, start=start,
-        end=end, child=child, depth=depth, corners=corners, ndirs=ndirs, ndir=ndir,
-        dropped_buried=dropped, diag=np.ascontiguousarray(diag),
-        node_cen=np.ascontiguousarray(node_cen), node_area=node_area,
-        node_rep=((start + end) // 2).astype(np.int64))
-
-
 class Localizer:
     """Localize single contacts on a :class:`RobotModel` from joint torques.
 
-    friction: Coulomb μ (0 for frictionless contacts); noise_std: torque noise (N·m, scalar,
-    per joint, or covariance); strategy: 'hierarchical' | 'brute-force' | 'particle';
-    contact: override the contact model ('frictionless' | 'friction' | 'soft');
-    false_alarm_rate: of the detector; confidence: coverage level of ``est.region``;
-    n_hypotheses: ranked alternatives returned; max_region: cap on region entries listed;
-    select: 'evidence' (the body with the largest posterior mass, then its best face) or
-    'residual' (the minimum-residual face); region_resolution (m): region cells this small
-    are not refined to faces; region_budget: NNLS solves the hierarchical search may spend
-    after its first face (the rest of the ranked hypotheses, then describing the region with
-    what is left), family_budget: the same when the best face
-    lies on a body moved by fewer than 5 joints (its region is a family spread over the
-    link, thousands of faces: reported as clusters, ``region.possible``, not refined);
-    hygiene: drop buried faces; leaf_size: faces
-    per tree leaf; use_cache: disk cache for trees and hygiene masks; particle: keyword
-    options of :class:`particle.ParticleFilter`; refine: re-rank the ``n_hypotheses`` best
-    faces (and their exact ties) of the relaxed fit by their single-point fits
-    (:func:`search.refine_faces`, at most ``refine_iters`` rounds, stopping when a round
-    gains less than ``refine_tol``), the same in both searches; ``est.stats
-    ["refine_certified"]`` is 1 when the refined best is also certified best over every face.
+    :param model: the robot (kinematics and the surfaces a contact can touch).
+    :param friction: Coulomb μ of the contacts (0: frictionless).
+    :param noise_std: torque noise, N·m: a scalar, one per joint (n,) or a covariance (n, n).
+    :param strategy: 'hierarchical' (certified branch and bound, the default), 'brute-force'
+        (every face, the reference) or 'particle' (a contact particle filter, the baseline).
+    :param contact: override the contact model: 'frictionless' | 'friction' | 'soft'.
+    :param cone_edges: generators of the linearized friction cone (circumscribing it).
+    :param torsion: m, the soft contact's torsional moment per unit normal force.
+    :param false_alarm_rate: of the χ² detector, per query.
+    :param confidence: coverage level of ``est.region`` (the region's χ² threshold).
+    :param n_hypotheses: ranked alternatives returned in ``est.hypotheses``.
+    :param max_region: cap on the region entries listed point by point.
+    :param select: 'residual' (the minimum-residual face) or 'evidence' (the body with the
+        largest posterior mass, then its best face).
+    :param region_resolution: m; region cells this small are not refined to faces.
+    :param region_budget: NNLS solves the hierarchical search may spend after its first face
+        (the rest of the ranked hypotheses, then describing the region with what is left).
+    :param family_budget: the same when the best face lies on a body moved by fewer than 5
+        joints (its region is a family spread over the link, thousands of faces: reported as
+        clusters, ``region.possible``, not refined).
+    :param hygiene: drop faces buried inside another part of their body.
+    :param leaf_size: faces per tree leaf.
+    :param use_cache: keep trees and hygiene masks on disk (``$TOUCHLOC_CACHE`` or
+        ``~/.cache/touchloc``); a cold build shows a progress bar on a terminal.
+    :param heap_budget: capacity of the search's heap and face pool (a run that fills them
+        falls back to brute force, ``est.stats["fallback"]``).
+    :param particle: keyword options of :class:`particle.ParticleFilter`.
+    :param refine: re-rank the ``n_hypotheses`` best faces (and their exact ties) of the
+        relaxed fit by their single-point fits (:func:`refine.refine_faces`), the same in
+        both searches; ``est.stats["refine_certified"]`` is 1 when the refined best is also
+        certified best over every face.
+    :param refine_iters: at most this many refinement rounds per face.
+    :param refine_tol: stop refining a face when a round gains less (whitened, squared).
     """
 
     def __init__(
@@ -449,11 +173,8 @@ class Localizer:
         self._perp2 = np.zeros(nb)
         self._rank = np.zeros(nb, dtype=np.int64)
         self.ncol = 3 * ix.dirs.shape[1] * (2 if self.kappa > 0 else 1)
-        bnames = [model.bodies[k] for k in ix.bodies]
-        self._body_names = [b.name for b in bnames]
-        self._link_names = np.array([b.links[b.face_link[f]] for b, f in
-                                     ((bnames[bi], fi) for bi, fi in
-                                      zip(ix.face_body, ix.face_id))], dtype=object)
+        self._body_names = ix.body_names
+        self._link_names = ix.link_names
         # link names as small integers: per-link sums by bincount
         self._links, self._face_link = np.unique(self._link_names.astype(str),
                                                  return_inverse=True)
@@ -462,47 +183,45 @@ class Localizer:
         self._obs_links = [(bi, lk) for bi, k in enumerate(ix.bodies)
                            for lk in model.bodies[k].links]
         self._obs_cache: dict[bytes, dict[str, str]] = {}
+        # what every compiled kernel reads: the reduced maps (filled by prepare) and the faces
+        self._problem = Problem(self._Mr, self._t, self._perp2, self._rank, self._X,
+                                ix.face_body, ix.tri, ix.nrm, ix.dirs, ix.area, self._face_link,
+                                float(self.kappa))
         if strategy == "hierarchical":
             H = int(heap_budget)
-            self._hk = np.zeros(H)
-            self._hd = np.zeros(H, dtype=np.int64)
-            self._hi = np.zeros(H, dtype=np.int64)
-            self._pool_face = np.zeros(H, dtype=np.int64)
-            self._pool_r2 = np.zeros(H)
-            self._pool_beta = np.zeros((H, self.ncol))
-            self._emit = np.zeros(self.max_region + self.n_hypotheses + 2048, dtype=np.int64)
-            self._cells = np.zeros(self.max_region + 1, dtype=np.int64)
-            self._cell_key = np.zeros(self.max_region + 1)
-            self._counters = np.zeros(8, dtype=np.int64)
-            self._act = np.zeros((len(ix.start), 6), dtype=np.int64)
-            self._nact = np.zeros(len(ix.start), dtype=np.int64)
             self._node_link = self._face_link[ix.node_rep]
             self._node_body = ix.face_body[ix.start]
+            self._nodes = Nodes(ix.start, ix.end, ix.child, ix.depth, ix.corners, ix.ndirs,
+                                ix.ndir, ix.diag, ix.node_cen, ix.node_area, self._node_link,
+                                self._node_body)
+            # the search's buffers, allocated once
+            self._scr = Scratch(
+                hk=np.zeros(H), hd=np.zeros(H, dtype=np.int64), hi=np.zeros(H, dtype=np.int64),
+                pool_face=np.zeros(H, dtype=np.int64), pool_r2=np.zeros(H),
+                pool_beta=np.zeros((H, self.ncol)),
+                emit=np.zeros(self.max_region + self.n_hypotheses + 2048, dtype=np.int64),
+                cells=np.zeros(self.max_region + 1, dtype=np.int64),
+                cell_key=np.zeros(self.max_region + 1), counters=np.zeros(8, dtype=np.int64),
+                act=np.zeros((len(ix.start), 6), dtype=np.int64),
+                nact=np.zeros(len(ix.start), dtype=np.int64))
         self.particle_filter = None
         if strategy == "particle":
-            from touchloc.localize.particle import ParticleFilter
-
             self.particle_filter = ParticleFilter(self, **(particle or {}))
 
     # ---- per-query preparation -------------------------------------------------------------
 
     def prepare(self, q: np.ndarray, tau: np.ndarray) -> float:
         """Kinematics and reduced problems of every body at (q, τ); returns whitened ||τ||²."""
-        search.body_maps(q, *self._chain, self._roots, self._X, self._A)
-        return float(search.reduce_bodies(self._A, self.Linv, tau, 1e-9, self._Mr, self._t,
-                                          self._perp2, self._rank))
-
-    def _kernel_args(self):
-        ix = self.index
-        return (self._Mr, self._t, self._perp2, self._rank, ix.face_body, ix.tri, ix.dirs,
-                ix.nrm, self.kappa)
+        body_maps(q, *self._chain, self._roots, self._X, self._A)
+        return float(reduce_bodies(self._A, self.Linv, tau, 1e-9, self._Mr, self._t,
+                                   self._perp2, self._rank))
 
     def solve_faces(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Residuals (K,) and coefficients (K, ncol) of global faces ``g`` at the prepared q."""
         g = np.ascontiguousarray(g, dtype=np.int64)
         r2 = np.zeros(len(g))
         beta = np.zeros((len(g), self.ncol))
-        search.solve_faces(*self._kernel_args(), g, r2, beta)
+        facefit.solve_faces(self._problem, g, r2, beta)
         return r2, beta
 
     # ---- public ----------------------------------------------------------------------------
@@ -535,6 +254,23 @@ class Localizer:
         est.detected = bool(detected)
         est.stats["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return est
+
+    def warm_up(self) -> None:
+        """Load the compiled kernels now instead of at the first :meth:`localize` (numba's
+        start-up in a fresh process, ~0.3–1 s: its caches, ``__pycache__`` beside the
+        modules, hold the machine code, not the loaded state). Two throwaway queries (a
+        push on one face of the last body, and a τ no single contact explains); the particle
+        filter is reset afterwards."""
+        n = self.model.n_joints
+        q = np.zeros(n)
+        k = int(self.index.bodies[-1])
+        body = self.model.bodies[k]
+        _, A = self.model.body_poses(q)
+        f_B = -20.0 * body.normals[0]
+        tau = A[k] @ np.concatenate([f_B, np.cross(body.triangles[0].mean(axis=0), f_B)])
+        for t in (np.ones(n), tau):
+            self.localize(q, t, force=True)
+        self.reset()
 
     def update(self, q: np.ndarray, tau: np.ndarray) -> Estimate:
         """One step of the particle filter on a stream of measurements (strategy 'particle').
@@ -573,7 +309,7 @@ class Localizer:
     def _brute_force(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         r2 = np.empty(len(ix.face_body))
-        search.brute_force(*self._kernel_args(), r2)
+        facefit.brute_force(self._problem, r2)
         order = np.argsort(r2, kind="stable")
         rs = r2[order]
         best = rs[0]
@@ -597,7 +333,7 @@ class Localizer:
         _, beta = self.solve_faces(need)
         pos = np.searchsorted(need, top)
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
-        unlisted = _Unlisted(self, order[len(listed):n_in], np.zeros(0, dtype=np.int64))
+        unlisted = _Unlisted(ix, order[len(listed):n_in], np.zeros(0, dtype=np.int64), self._X)
         if region:
             lp = np.searchsorted(need, listed)
             reg = self._region(listed, beta[lp], np.zeros(0, dtype=np.int64), n_in, 0,
@@ -614,38 +350,37 @@ class Localizer:
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
-        c = self._counters
+        c = self._scr.counters
         want = region or self.select == "evidence"
         band = self._band(stat)
         thr = self.region_threshold
         # one face more than the top when refining: the best face outside it bounds them all
         self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
-        if status == search.BUDGET or n_emit == 0:
+        if status == bnb.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
             est = self._brute_force(stat, region)
             est.stats["fallback"] = 1.0
             return est
-        slots = self._emit[:n_emit]
-        g = self._pool_face[slots]
-        r2 = self._pool_r2[slots]
-        beta = self._pool_beta[slots]
+        slots = self._scr.emit[:n_emit]
+        g = self._scr.pool_face[slots]
+        r2 = self._scr.pool_r2[slots]
+        beta = self._scr.pool_beta[slots]
         best = r2[0]
         n_tie = self._weighed(int(np.searchsorted(r2, best + band, side="right")), g[0])
         n_in = int(np.searchsorted(r2, thr, side="right"))
         top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
-        cells = self._cells[:n_cells].copy()
-        ckey = self._cell_key[:n_cells].copy()
-        truncated = status == search.TRUNCATED
+        cells = self._scr.cells[:n_cells].copy()
+        ckey = self._scr.cell_key[:n_cells].copy()
+        truncated = status == bnb.TRUNCATED
         # the best face not in the top (exact); else the heap's least key, a lower bound
-        nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._hk[0]) if size
+        nb = float(r2[top.stop]) if n_emit > top.stop else (float(self._scr.hk[0]) if size
                                                                 else np.inf)
         # the frontier left in the heap (pending faces: exact keys, nodes: bounds) under thr,
         # the per-link mass bounds and the cells' points, in one compiled pass
-        lo, hi, pend_faces, nodes, possible, cpts = search.assemble(
-            self._hk, self._hi, size, thr, want, self._pool_face, g, r2, n_in, best, cells,
-            ckey, ix.area, self._face_link, ix.node_area, self._node_link, self._node_body,
-            ix.node_cen, ix.start, ix.end, self._X, len(self._links))
+        lo, hi, pend_faces, nodes, possible, cpts = bnb.assemble(
+            self._problem, self._nodes, self._scr, size, thr, want, g, r2, n_in, best, cells,
+            ckey, len(self._links))
         stats = {"nnls_solves": float(solves), "nodes_expanded": float(expanded),
                  "faces": float(len(ix.face_body)), "emitted": float(n_emit),
                  "cells": float(n_cells), "solves_exact": float(solves_exact)}
@@ -655,14 +390,15 @@ class Localizer:
             bsel = self._evidence_body(hi, b0)
             if bsel != b0:
                 sel_args = self._best_on_body(bsel, g, r2, beta, cells, ckey, band)
-                stats["nnls_solves"] += self._counters[3] if sel_args[3] else 0.0
+                stats["nnls_solves"] += self._scr.counters[3] if sel_args[3] else 0.0
                 sel_args = sel_args[:3]
         n_top = top.stop
         n_list = min(n_in, max(self.max_region - n_cells, 0)) if region else 0
         # world points of the top faces and of the listed region faces: both prefixes of g
         pts = self.points(g[:max(n_top, n_list)], beta[:max(n_top, n_list)])
         if region:
-            unres = _Unlisted(self, np.concatenate([g[n_list:n_in], pend_faces]), nodes)
+            unres = _Unlisted(ix, np.concatenate([g[n_list:n_in], pend_faces]), nodes,
+                              self._X)
             reg = self._region(g[:n_list], None, cells, n_in + len(pend_faces), int(possible),
                                truncated or n_list < n_in, unres, face_points=pts[0][:n_list],
                                cell_points=cpts)
@@ -672,15 +408,13 @@ class Localizer:
                             stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
 
     def _search(self, roots, k_min, want_region, band):
-        ix = self.index
-        search.branch_and_bound(
-            self._Mr, self._t, self._perp2, self._rank, roots, ix.start, ix.end, ix.child,
-            ix.depth, ix.corners, ix.ndirs, ix.ndir, ix.diag, ix.face_body, ix.tri, ix.dirs,
-            ix.nrm, self.kappa, k_min, k_min + MAX_TIES, TIE_RANK, self.region_threshold, band,
-            want_region,
-            self.region_resolution, self.max_region, self.region_budget, self._hk, self._hd,
-            self._hi, self._pool_face, self._pool_r2, self._pool_beta, self._emit, self._cells,
-            self._cell_key, self._counters, self._act, self._nact, self.family_budget)
+        lim = bnb.Limits(
+            k_min=int(k_min), tie_cap=int(k_min + MAX_TIES), tie_rank=TIE_RANK,
+            region_thr=float(self.region_threshold), band_rel=float(band),
+            want_region=bool(want_region), region_res=float(self.region_resolution),
+            max_region=int(self.max_region), region_solves=int(self.region_budget),
+            family_solves=int(self.family_budget))
+        bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
 
     def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
         """Exact best faces (with ties) of body ``b``: from the faces already out when no
@@ -695,16 +429,16 @@ class Localizer:
                 sel = on[:min(self._weighed(k, g[on[0]]), MAX_TIES)]
                 return g[sel], r2[sel], beta[sel], False
         self._search(ix.roots[b:b + 1], 1, False, band)
-        n_emit = int(self._counters[0])
-        if self._counters[4] == search.BUDGET or n_emit == 0:
+        n_emit = int(self._scr.counters[0])
+        if self._scr.counters[4] == bnb.BUDGET or n_emit == 0:
             # cannot happen with the exact phase's own buffers; keep the optimum instead
             return None, None, None, False
-        slots = self._emit[:n_emit]
-        rs = self._pool_r2[slots]
+        slots = self._scr.emit[:n_emit]
+        rs = self._scr.pool_r2[slots]
         k = int(np.searchsorted(rs, rs[0] + band, side="right"))
-        slots = slots[:min(self._weighed(k, self._pool_face[slots[0]]), MAX_TIES)]
-        return (self._pool_face[slots].copy(), self._pool_r2[slots].copy(),
-                self._pool_beta[slots].copy(), True)
+        slots = slots[:min(self._weighed(k, self._scr.pool_face[slots[0]]), MAX_TIES)]
+        return (self._scr.pool_face[slots].copy(), self._scr.pool_r2[slots].copy(),
+                self._scr.pool_beta[slots].copy(), True)
 
     def _evidence_body(self, mass_link: np.ndarray, default: int) -> int:
         """Body index with the largest posterior mass (links of a body summed: fused links
@@ -725,43 +459,18 @@ class Localizer:
             self._link_body_cache = lb
         return lb
 
-    def _node_faces(self, nodes: np.ndarray) -> np.ndarray:
-        """Global faces (k,) under ``nodes`` (their ranges concatenated)."""
-        ix = self.index
-        if not len(nodes):
-            return np.zeros(0, dtype=np.int64)
-        s, e = ix.start[nodes], ix.end[nodes]
-        ln = e - s
-        off = np.repeat(s - np.concatenate([[0], np.cumsum(ln)[:-1]]), ln)
-        return off + np.arange(int(ln.sum()))
-
-    def _by_body(self, gs: np.ndarray) -> dict[str, np.ndarray]:
-        ix = self.index
-        out: dict[str, np.ndarray] = {}
-        if not len(gs):
-            return out
-        fb = ix.face_body[gs]
-        order = np.argsort(fb, kind="stable")
-        fb, gs = fb[order], gs[order]
-        cuts = np.flatnonzero(np.diff(fb)) + 1
-        for part_b, part in zip(np.split(fb, cuts), np.split(gs, cuts)):
-            out[self._body_names[part_b[0]]] = ix.face_id[part]
-        return out
-
     # ---- shared assembly -------------------------------------------------------------------
 
     def points(self, g: np.ndarray, beta: np.ndarray):
         """World contact points, forces and normals (K, 3) each of global faces ``g`` (K,)
         with fitted coefficients ``beta`` (K, ncol), at the prepared configuration."""
-        ix = self.index
         g = np.ascontiguousarray(g, dtype=np.int64)
         out_p = np.zeros((len(g), 3))
         out_f = np.zeros((len(g), 3))
         out_n = np.zeros((len(g), 3))
         if len(g):
-            search.face_points(ix.tri, ix.nrm, ix.dirs, self.kappa, ix.face_body, self._rank,
-                               self._X, g, np.ascontiguousarray(beta, dtype=float), out_p,
-                               out_f, out_n)
+            facefit.face_points(self._problem, g, np.ascontiguousarray(beta, dtype=float),
+                                out_p, out_f, out_n)
         return out_p, out_f, out_n
 
     def _region(self, faces, beta, cells, count, possible, truncated, unresolved,
@@ -826,7 +535,7 @@ class Localizer:
     def refine_faces(self, g: np.ndarray, r2: np.ndarray, beta: np.ndarray):
         """Single-point fits of global faces ``g`` (K,) at the prepared q, from their relaxed
         residuals r2 (K,, non-decreasing) and coefficients beta (K, ncol)
-        (:func:`search.refine_faces`): residuals (K,) (never below the relaxed ones), world
+        (:func:`refine.refine_faces`): residuals (K,) (never below the relaxed ones), world
         points and forces (K, 3), and done (K,) bool: False for faces skipped because their
         relaxed residual exceeds the best fit before them by more than the tie band
         (residual: the relaxed one)."""
@@ -838,10 +547,10 @@ class Localizer:
         f_B = np.zeros((K, 3))
         done = np.zeros(K, dtype=np.bool_)
         if K:
-            search.refine_faces(*self._kernel_args(), g, np.ascontiguousarray(beta, dtype=float),
-                                self.refine_iters, self.refine_tol, out, p_B, f_B,
-                                np.ascontiguousarray(r2, dtype=float), self._refine_band,
-                                done)
+            refine_faces(self._problem, g, np.ascontiguousarray(beta, dtype=float),
+                         self.refine_iters, self.refine_tol,
+                         np.ascontiguousarray(r2, dtype=float), self._refine_band, out, p_B,
+                         f_B, done)
         X = self._X[ix.face_body[g]]
         R = X[:, :3, :3]
         p_W = np.einsum("kij,kj->ki", R, p_B) + X[:, :3, 3]
@@ -910,7 +619,7 @@ class Localizer:
         obs = self._obs_cache.get(key)
         if obs is None:
             rk = self._rank
-            obs = {lk: _observability(int(rk[bi])) for bi, lk in self._obs_links}
+            obs = {lk: observability(int(rk[bi])) for bi, lk in self._obs_links}
             if len(self._obs_cache) < 64:
                 self._obs_cache[key] = obs
         return dict(obs)
@@ -918,3 +627,14 @@ class Localizer:
     def _empty(self, stat: float, t0: float) -> Estimate:
         return Estimate(False, stat, self.detect_threshold, None, [], self._empty_region(), {},
                         {"time_ms": 1e3 * (time.perf_counter() - t0)})
+
+
+def from_settings(urdf: str | Path, settings: Mapping[str, Any]) -> Localizer:
+    """A Localizer of the robot ``urdf`` from one flat mapping of settings (as a robot's data
+    file holds them): the model's options :data:`MODEL_OPTIONS` (``surface`` default
+    'collision', ``in_plane``, ``edges``; the model cached per process, :func:`load_model`)
+    and :class:`Localizer` keywords (the rest)."""
+    kw = dict(settings)
+    model = load_model(urdf, kw.pop("surface", "collision"), in_plane=kw.pop("in_plane", False),
+                       edges=kw.pop("edges", False))
+    return Localizer(model, **kw)

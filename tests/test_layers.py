@@ -37,11 +37,7 @@ CORE = ("touchloc.meshes", "touchloc.localize", "touchloc.envs")
 HEAVY = ("torch", "stable_baselines3", "ray")
 LOCALIZE_FORBIDDEN = ("pybullet", "pybullet_data", "gymnasium")
 # cycles that another branch removes; each is an expected failure until it is merged
-KNOWN_CYCLES = {
-    frozenset({"touchloc.localize.localizer", "touchloc.localize.particle"}):
-        "particle.py imports localizer inside a function; branch `localize` moves Estimate/"
-        "Hypothesis/Region to their own module and removes it",
-}
+KNOWN_CYCLES: dict[frozenset, str] = {}
 
 
 def _package_dir(name: str) -> Path:

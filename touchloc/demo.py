@@ -143,7 +143,7 @@ def _snapshots(env, est, h, tc: dict) -> dict:
     centre = np.asarray(p_true if p_true is not None else (
         p_est if p_est is not None else cam.get("target", (0.0, 0.0, 0.5))), float)
     region = (np.asarray(est.region, float).reshape(-1, 3)
-              if est is not None and est.best is not None else np.zeros((0, 3)))
+              if est is not None and est.localized else np.zeros((0, 3)))
     n_region = len(region)
     if len(region) > 60:
         region = region[np.linspace(0, len(region) - 1, 60).astype(int)]
