@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from touchloc.localize import Localizer, RobotModel, kinematics, search
+from touchloc.localize import Localizer, RobotModel, kinematics
 from touchloc.localize.bench_mesh import sample_contacts, truth_tau
 from touchloc.meshes import urdf_path
 
@@ -131,14 +131,27 @@ def test_bad_input(model, locs):
     assert not est.detected and est.best is None
 
 
-def test_budget_status_falls_back(model):
-    loc = Localizer(model, heap_budget=8)
+def test_budget_status_falls_back(model, locs):
+    """A heap too small for the search exhausts its budget: the localizer answers with the
+    brute-force reference instead of a truncated search (and says so in ``stats``)."""
+    small = Localizer(model, heap_budget=8, select="residual")
+    H, B = locs["hierarchical"], locs["brute-force"]
     rng = np.random.default_rng(2)
-    c = sample_contacts(loc, 1, rng)[0]
-    tau = truth_tau(model, c, int(loc.index.bodies[c["bi"]]))[0]
-    est = loc.localize(c["q"], tau, force=True)
-    assert est.stats.get("fallback") == 1.0
-    assert search.BUDGET == 2
+    for c in sample_contacts(small, 3, rng):
+        tau = truth_tau(model, c, int(small.index.bodies[c["bi"]]))[0]
+        tau = tau + rng.normal(scale=0.05, size=model.n_joints)
+        est = small.localize(c["q"], tau, force=True)
+        ref = B.localize(c["q"], tau, force=True)
+        assert est.stats.get("fallback") == 1.0
+        assert est.stats["nnls_solves"] == ref.stats["nnls_solves"]  # every face was solved
+        # the same ranking (which of a family's exact ties comes first is the index's order)
+        assert est.best.link == ref.best.link
+        np.testing.assert_allclose([h.residual for h in est.hypotheses],
+                                   [h.residual for h in ref.hypotheses], rtol=1e-12, atol=0)
+        # the default budget is ample: no fallback, fewer solves, the same optimum
+        full = H.localize(c["q"], tau, force=True)
+        assert "fallback" not in full.stats and full.stats["nnls_solves"] < ref.stats["nnls_solves"]
+        assert abs(full.best.residual - ref.best.residual) <= 1e-9 * max(1.0, ref.best.residual)
 
 
 def test_region_contains_its_unlisted_part(model):

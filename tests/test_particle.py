@@ -1,4 +1,5 @@
-"""Particle-filter baseline: finds the right link on well-observed contacts, streams."""
+"""Particle-filter baseline: finds the right link on well-observed contacts, and streamed on a
+persistent contact (``Localizer.update``) its estimate does not get worse."""
 
 from __future__ import annotations
 
@@ -14,15 +15,38 @@ def test_particle_filter_localizes_and_streams():
     loc = Localizer(model, strategy="particle", particle={"n_particles": 600, "seed": 1})
     rng = np.random.default_rng(4)
     cs = [c for c in sample_contacts(loc, 40, rng) if c["bi"] == len(loc.index.bodies) - 1][:5]
-    ok = 0
+    ok = halved = 0
     for c in cs:
         k = int(loc.index.bodies[c["bi"]])
         tau0, p_W = truth_tau(model, c, k)
         est = loc.localize(c["q"], tau0, force=True)
         ok += np.linalg.norm(est.best.point_world - p_W) < 0.05
-        # streaming: the filter keeps its particles and does not get worse
+        # streaming: the particles persist from sample to sample, so after 15 noisy samples
+        # of the same contact the estimate is no worse than after the first (which starts
+        # from particles spread uniformly over the surface)
         loc.reset()
+        errs = []
         for _ in range(15):
             e2 = loc.update(c["q"], tau0 + rng.normal(scale=0.01, size=model.n_joints))
-        assert e2.best is not None and np.isfinite(e2.best.residual)
+            assert e2.detected and e2.best is not None and np.isfinite(e2.best.residual)
+            errs.append(float(np.linalg.norm(e2.best.point_world - p_W)))
+        assert errs[-1] <= errs[0] + 0.002, errs  # 2 mm: the random walk's own jitter
+        halved += errs[-1] < 0.5 * errs[0]
     assert ok >= 3
+    assert halved >= 3  # and it mostly converges (a filter without memory would not)
+
+
+def test_update_without_a_particle_filter_localizes_each_sample():
+    """Other strategies keep no state between samples: ``update`` is ``localize``."""
+    model = RobotModel.from_urdf(urdf_path("curved"), surface="collision")
+    loc = Localizer(model)
+    rng = np.random.default_rng(6)
+    for c in sample_contacts(loc, 3, rng):
+        k = int(loc.index.bodies[c["bi"]])
+        tau = truth_tau(model, c, k)[0] + rng.normal(scale=0.05, size=model.n_joints)
+        a, b = loc.update(c["q"], tau), loc.localize(c["q"], tau)
+        assert a.detected == b.detected
+        if b.best is not None:
+            assert (a.best.link, a.best.face) == (b.best.link, b.best.face)
+            assert a.best.residual == b.best.residual
+            np.testing.assert_array_equal(a.best.point_world, b.best.point_world)
