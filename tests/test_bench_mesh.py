@@ -7,12 +7,19 @@ import json
 
 from touchloc.localize import bench_mesh
 
+# the curved arm's links moved by at least 6 joints: a contact there is determined by τ
+UNIQUE = ("link6", "link7")
+
 
 def test_bench_mesh_small_run(tmp_path, capsys):
+    """Seed 5's 4 contacts per level fall on links 4-7; at a near-zero noise (0.001 N·m, the
+    least the localizer takes) the bench must find the determined ones to within a
+    millimetre, and every other miss must be an exact tie no ranking can avoid."""
     parser = argparse.ArgumentParser()
     bench_mesh.add_arguments(parser)
     out = tmp_path / "bench.json"
-    args = parser.parse_args(["--robot", "curved", "--surface", "collision", "--noise", "0.05",
+    args = parser.parse_args(["--robot", "curved", "--surface", "collision",
+                              "--noise", "0.001", "0.05", "--seed", "5",
                               "--trials", "4", "--scaling", "0", "--stream", "3",
                               "--strategies", "hierarchical", "brute-force", "particle",
                               "--json", str(out), "--plot", str(tmp_path / "cdf.png")])
@@ -20,15 +27,26 @@ def test_bench_mesh_small_run(tmp_path, capsys):
     res = json.loads(out.read_text())
     for s in ("hierarchical", "brute-force", "particle", "particle-stream3"):
         d = res["strategies"][s]
-        assert d["n"] == 4 and d["latency_ms_median"] > 0 and d["solves_median"] > 0
+        assert d["n"] == 8 and d["latency_ms_median"] > 0 and d["solves_median"] > 0
     assert res["agreement_pct"] == 100.0
     h = res["strategies"]["hierarchical"]
     # each query's least time over the passes can only undercut its first pass
     assert 0 < h["cpu_ms_best_median"] <= h["cpu_ms_median"]
     assert h["cpu_ms_best_p99"] <= h["cpu_ms_p99"]
-    # the control workload ran after every hierarchical query (default 3 passes)
-    assert h["control_cpu_ms_median"] > 0 and 0 <= h["control_over_10ms"] <= 4
+    # the control workload (2 ms of CPU, calibrated at start) ran after every hierarchical
+    # query (default 3 passes); CPU time, unlike wall time, hardly feels the other processes
+    assert 1.0 < h["control_cpu_ms_median"] < 5.0
     assert "particle-stream3" in res["by_noise"]["0.05"]
+    quiet = res["by_noise"]["0.001"]
+    for s in ("hierarchical", "brute-force"):
+        links = {k: v for k, v in quiet[s].items() if k != "all"}
+        assert set(UNIQUE) <= set(links), links
+        for link in UNIQUE:
+            assert links[link]["correct_link_pct"] == 100.0, (s, link, links[link])
+            assert links[link]["err_mm_p90"] < 1.0, (s, link, links[link])
+        for link, d in links.items():
+            assert d["correct_link_pct"] + d["beyond_ranking_pct"] == 100.0, (s, link, d)
+            assert d["coverage_pct"] == 100.0, (s, link, d)  # the truth is in the region
     for d in res["links"].values():
         assert {"correct_link_pct", "err_mm_median", "err_mm_p90", "coverage_pct"} <= set(d)
     text = capsys.readouterr().out
