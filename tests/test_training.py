@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -142,37 +143,54 @@ def test_shipped_configs_are_valid():
         assert cfg.n_envs <= 2  # the shared 2-core machine
 
 
-@pytest.fixture(scope="module")
-def planar_run(tmp_path_factory):
-    envs = pytest.importorskip("touchloc.envs")
-    env_id = "touchloc/PlanarArmRecovery-v0"
-    if env_id not in getattr(envs, "ENV_IDS", ()):
-        pytest.skip("recovery envs not registered")
-    out = tmp_path_factory.mktemp("planar")
-    return env_id, train(
-        env_id, "ppo", timesteps=512, seed=1, out=out, n_envs=1, localization="oracle",
-        overrides={"n_steps": 256, "batch_size": 64, "n_epochs": 1},
+def _planar_train(out):
+    return train(
+        "touchloc/PlanarArmRecovery-v0", "ppo", timesteps=256, seed=1, out=out, n_envs=1,
+        localization="oracle", overrides={"n_steps": 128, "batch_size": 64, "n_epochs": 1},
         eval_freq=10_000, eval_episodes=1, checkpoint_freq=0, progress=False,
         imitation=False,  # the shipped config's imitation section takes minutes
     )
 
 
-def test_real_env_train_then_evaluate_is_reproducible(planar_run):
+@pytest.fixture(scope="module")
+def planar_runs(tmp_path_factory):
+    """Two runs of the same short training on the real planar env, same seed."""
+    envs = pytest.importorskip("touchloc.envs")
+    env_id = "touchloc/PlanarArmRecovery-v0"
+    if env_id not in getattr(envs, "ENV_IDS", ()):
+        pytest.skip("recovery envs not registered")
+    return env_id, [_planar_train(tmp_path_factory.mktemp(f"planar{i}")) for i in range(2)]
+
+
+def test_real_env_train_then_evaluate_is_reproducible(planar_runs):
+    """Same seed, same training: identical network parameters and normalization statistics,
+    so identical actions and identical per-episode outcomes when evaluated on the same seeds."""
+    import torch
+
     evaluate = pytest.importorskip("touchloc.training.evaluate").evaluate
-    env_id, run = planar_run
-    policy = SB3Policy(run)
-    assert policy.env_kwargs == {"localization": "oracle"}
-    first = evaluate(env_id, policy, 2, seed=11, progress=False, localization="oracle")
-    again = evaluate(env_id, SB3Policy(run), 2, seed=11, progress=False, localization="oracle")
+    env_id, (run_a, run_b) = planar_runs
+    a, b = SB3Policy(run_a), SB3Policy(run_b)
+    assert a.env_kwargs == {"localization": "oracle"}
+    sa, sb = a.model.policy.state_dict(), b.model.policy.state_dict()
+    assert list(sa) == list(sb)
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    np.testing.assert_array_equal(a.obs_rms.mean, b.obs_rms.mean)
+    np.testing.assert_array_equal(a.obs_rms.var, b.obs_rms.var)
+    assert json.loads((run_a / "metrics.json").read_text())["timesteps"] >= 256
+    first = evaluate(env_id, a, 2, seed=11, progress=False, localization="oracle")
+    again = evaluate(env_id, b, 2, seed=11, progress=False, localization="oracle")
     for d in (first, again):
         d.pop("wall_s", None)
-    assert first == again
-    assert first["episodes"] == 2 and 0.0 <= first["success_rate"] <= 1.0
-    assert len(first["outcomes"]) == 2
+    assert first == again  # outcomes, forces, times, steps: every per-episode figure
+    assert first["episodes"] == 2 and len(first["outcomes"]) == 2
     assert first["outcomes"].count("success") / 2 == first["success_rate"]
+    assert first["steps"] > 2  # the episodes ran (an episode is at least one step)
 
 
-def test_shipped_policies_load_and_act():
+def test_shipped_policies_are_small_and_found():
+    """Each shipped policy is small enough for the wheel and is found by its env id (that
+    each one loads and acts is checked against its claim below)."""
     from touchloc.training.policy import default_policy, shipped_policies
 
     found = shipped_policies()
@@ -180,14 +198,45 @@ def test_shipped_policies_load_and_act():
         pytest.skip("no shipped policies")
     for path in found:
         assert (path / "model.zip").stat().st_size < 2_000_000, path
-        policy = SB3Policy(path)
-        import gymnasium as gym
+        env_id = SB3Policy(path).env_id
+        assert default_policy(env_id).is_dir() and path in shipped_policies(env_id)
 
-        env = gym.make(policy.env_id)
-        obs, info = env.reset(seed=0)
-        env.close()
-        policy.reset(info)
-        action = policy.act(obs)
-        assert action.shape == policy.model.action_space.shape
-        assert np.all(np.abs(action) <= 1.0 + 1e-6)
-        assert default_policy(policy.env_id).is_dir()
+
+def _shipped() -> list:
+    from touchloc.training.policy import shipped_policies
+
+    return shipped_policies()
+
+
+def _binom_cdf(k: int, n: int, p: float) -> float:
+    """P(X <= k) for X ~ Binomial(n, p)."""
+    return sum(math.comb(n, i) * p**i * (1 - p) ** (n - i) for i in range(k + 1))
+
+
+EPISODES = 2  # per policy, seeds 1000, 1001 (the README's evaluation seeds)
+ALPHA = 0.10  # a policy as good as the claim's lower bound fails at most this often
+
+
+@pytest.mark.parametrize("path", _shipped(), ids=lambda p: p.name)
+def test_shipped_policy_success_matches_its_claim(path):
+    """Each shipped policy on 2 episodes against the success rate its metrics.json claims
+    (the final evaluation, 20 episodes: Wilson 95 % interval [lo, hi]): at least the count that
+    a policy at ``lo`` would reach with probability 1 - ALPHA, at most the count a policy at
+    ``hi`` would exceed with probability ALPHA. The training README's 200-episode figures
+    (91.0 / 96.5 / 0.0 % planar, 98.0 % curved, 92.5 % Panda) lie inside these intervals.
+    Budget: 2 episodes each, ~3-6 s per policy on an idle machine."""
+    from touchloc.training.compare import wilson
+    from touchloc.training.evaluate import evaluate
+
+    metrics = json.loads((path / "metrics.json").read_text())
+    n_eval = int(metrics.get("eval_episodes", 20))
+    claim = metrics["final_eval_success_rate"]
+    lo, hi = wilson(round(claim * n_eval), n_eval)
+    policy = SB3Policy(path)
+    res = evaluate(policy.env_id, policy, EPISODES, seed=1000, progress=False,
+                   name=policy.name, **policy.env_kwargs)
+    assert res["steps"] >= EPISODES  # it acted (the env rejects an action off shape or [-1, 1])
+    wins = round(res["success_rate"] * EPISODES)
+    k_min = next(k for k in range(EPISODES + 1) if _binom_cdf(k, EPISODES, lo) > ALPHA)
+    k_max = next(k for k in range(EPISODES + 1) if 1 - _binom_cdf(k, EPISODES, hi) <= ALPHA)
+    assert k_min <= wins <= k_max, (path.name, claim, (lo, hi), res["outcomes"])
