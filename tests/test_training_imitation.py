@@ -126,34 +126,66 @@ def test_cli_forwards_imitation_options(monkeypatch, tmp_path):
 
 
 def test_train_with_imitation_end_to_end(tmp_path):
+    """train() with an imitation section: the clone saved before PPO (``<run>/bc``) imitates
+    the teacher on the labelled states the run saved (mean-action MSE under 0.65 of the same
+    network untrained and of the best state-blind constant; measured 0.17 against 0.35 and
+    0.32), and the statistics in metrics.json are those of that data."""
+    import torch
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    from touchloc.training.policy import SB3Policy
+
+    epochs = 30
     out = trainmod.train(
         ENV, "ppo", config=None, timesteps=128, seed=1, out=tmp_path / "run", n_envs=1,
         overrides={"n_steps": 64, "batch_size": 64, "n_epochs": 1,
                    "policy_kwargs": {"net_arch": [32]}},
         eval_freq=128, eval_episodes=1, checkpoint_freq=0, progress=False,
-        imitation={"teacher": "retreat_oracle", "episodes": 2, "epochs": 2, "dagger_rounds": 1,
+        imitation={"teacher": "retreat_oracle", "episodes": 2, "epochs": epochs,
+                   "batch_size": 64, "learning_rate": 3e-3, "dagger_rounds": 1,
                    "dagger_episodes": 1, "eval_episodes": 1, "value_epochs": 1,
                    "log_std_init_after": -2.0, "finetune": {"learning_rate": 1e-4}},
     )
     metrics = json.loads((out / "metrics.json").read_text())
     im = metrics["imitation"]
     assert im["teacher"] == "retreat_oracle" and im["demo_episodes"] == 2
-    assert 0.0 <= im["teacher_success_rate"] <= 1.0
-    assert im["bc_loss"] > 0 and len(im["bc_loss_curve"]) == 2
+    data = np.load(out / "imitation_data.npz")
+    assert len(data["obs"]) == len(data["act"]) == im["bc_states"] > im["demo_steps"]
+    demo = data["round"][data["episode"]] == 0
+    assert int(demo.sum()) == im["demo_steps"]  # the DAgger round's states came on top
+    assert im["teacher_success_rate"] == float(np.mean(data["success"][data["round"] == 0]))
+    assert im["bc_loss"] > 0 and len(im["bc_loss_curve"]) == epochs
+    assert im["bc_loss_curve"][-1] < im["bc_loss_curve"][0]
     assert im["student_success_rate"] in (0.0, 1.0) and im["student_eval_episodes"] == 1
-    assert len(im["dagger"]) == 1 and im["bc_states"] > im["demo_steps"]
+    assert len(im["dagger"]) == 1
     assert im["env_steps"] >= im["demo_steps"] and metrics["timesteps"] >= 128
     assert metrics["total_wall_time_s"] >= metrics["wall_time_s"]
     assert (out / "learning_curve.png").stat().st_size > 1000
-    # the clone before PPO is a policy directory of its own; the fine-tuned model keeps the
-    # narrow Gaussian and the fine-tuning step size
-    from stable_baselines3 import PPO
+    # the clone against the teacher's labels, through the clone's own normalization
+    bc = SB3Policy(out / "bc")
+    obs = torch.as_tensor(bc.normalize(data["obs"]))
+    act = torch.as_tensor(data["act"], dtype=torch.float32)
+    torch.manual_seed(0)
+    fresh = ActorCriticPolicy(bc.model.observation_space, bc.model.action_space,
+                              lambda _: 1e-4, net_arch=[32])
 
+    def mse(policy) -> float:
+        with torch.no_grad():
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(
+                policy.extract_features(obs, policy.pi_features_extractor)))
+        return float(((mean - act) ** 2).mean())
+
+    const = float(((act - act.mean(0)) ** 2).mean())  # the best state-blind guess
+    err = mse(bc.model.policy)
+    assert err < 0.65 * mse(fresh) and err < 0.65 * const, (err, mse(fresh), const)
+    # the fine-tuned model keeps the narrow Gaussian and the fine-tuning step size
     for d in (out / "bc", out):
         assert (d / "model.zip").is_file() and (d / "vecnormalize.pkl").is_file()
-    bc = PPO.load(out / "bc" / "model.zip", device="cpu")
-    assert np.allclose(bc.policy.log_std.detach().numpy(), -2.0)
-    assert bc.learning_rate == pytest.approx(1e-4)
+    from stable_baselines3 import PPO
+
+    saved_bc = PPO.load(out / "bc" / "model.zip", device="cpu")
+    assert np.allclose(saved_bc.policy.log_std.detach().numpy(), -2.0)
+    assert saved_bc.learning_rate == pytest.approx(1e-4)
     saved = cfgmod.load(out / "config.yaml", "ppo", ENV)
     assert saved.imitation.teacher == "retreat_oracle"
 
