@@ -217,6 +217,7 @@ EPISODES = 2  # per policy, seeds 1000, 1001 (the README's evaluation seeds)
 ALPHA = 0.10  # a policy as good as the claim's lower bound fails at most this often
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", _shipped(), ids=lambda p: p.name)
 def test_shipped_policy_success_matches_its_claim(path):
     """Each shipped policy on 2 episodes against the success rate its metrics.json claims
@@ -224,7 +225,8 @@ def test_shipped_policy_success_matches_its_claim(path):
     a policy at ``lo`` would reach with probability 1 - ALPHA, at most the count a policy at
     ``hi`` would exceed with probability ALPHA. The training README's 200-episode figures
     (91.0 / 96.5 / 0.0 % planar, 98.0 % curved, 92.5 % Panda) lie inside these intervals.
-    Budget: 2 episodes each, ~3-6 s per policy on an idle machine."""
+    Budget: 2 episodes per policy, 10-12 s each (all five: ~60 s) on the shared 2-core
+    machine under a load of 4-5."""
     from touchloc.training.compare import wilson
     from touchloc.training.evaluate import evaluate
 
