@@ -1,11 +1,12 @@
-"""``touchloc bench mesh`` end to end on a tiny run: the table's rows and the JSON keys."""
+"""``touchloc bench mesh`` (the CLI over :mod:`touchloc.bench.mesh`) on a tiny run: the table's
+rows and the JSON keys."""
 
 from __future__ import annotations
 
-import argparse
 import json
 
-from touchloc.localize import bench_mesh
+from touchloc.bench import mesh as bench_mesh
+from touchloc.cli import main
 
 # the curved arm's links moved by at least 6 joints: a contact there is determined by τ
 UNIQUE = ("link6", "link7")
@@ -15,15 +16,11 @@ def test_bench_mesh_small_run(tmp_path, capsys):
     """Seed 5's 4 contacts per level fall on links 4-7; at a near-zero noise (0.001 N·m, the
     least the localizer takes) the bench must find the determined ones to within a
     millimetre, and every other miss must be an exact tie no ranking can avoid."""
-    parser = argparse.ArgumentParser()
-    bench_mesh.add_arguments(parser)
     out = tmp_path / "bench.json"
-    args = parser.parse_args(["--robot", "curved", "--surface", "collision",
-                              "--noise", "0.001", "0.05", "--seed", "5",
-                              "--trials", "4", "--scaling", "0", "--stream", "3",
-                              "--strategies", "hierarchical", "brute-force", "particle",
-                              "--json", str(out), "--plot", str(tmp_path / "cdf.png")])
-    assert bench_mesh.run(args) == 0
+    assert main(["bench", "mesh", "--robot", "curved", "--surface", "collision", "--noise",
+                 "0.001", "0.05", "--seed", "5", "--trials", "4", "--scaling", "0",
+                 "--stream", "3", "--strategies", "hierarchical", "brute-force", "particle",
+                 "--json", str(out), "--plot", str(tmp_path / "cdf.png")]) == 0
     res = json.loads(out.read_text())
     for s in ("hierarchical", "brute-force", "particle", "particle-stream3"):
         d = res["strategies"][s]
