@@ -15,7 +15,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
-from touchloc.localize import search
+from touchloc.localize.estimate import Estimate, Hypothesis, Region, observability
+from touchloc.localize.facefit import point_residuals
 
 
 class ParticleFilter:
@@ -97,9 +98,8 @@ class ParticleFilter:
         m = dirs.shape[1] * (2 if loc.kappa > 0 else 1)
         r2 = np.zeros(self.P)
         self.beta = np.zeros((self.P, m))
-        search.point_residuals(loc._Mr, loc._t, loc._perp2, loc._rank,
-                               ix.face_body[self.face], np.ascontiguousarray(p), n,
-                               np.ascontiguousarray(dirs), loc.kappa, r2, self.beta)
+        point_residuals(loc._problem, ix.face_body[self.face], np.ascontiguousarray(p), n,
+                        np.ascontiguousarray(dirs), r2, self.beta)
         self.r2 = r2
         return r2
 
@@ -136,8 +136,6 @@ class ParticleFilter:
         return est
 
     def _estimate(self, stat):
-        from touchloc.localize.localizer import Estimate, Hypothesis, Region
-
         loc, ix = self.loc, self.loc.index
         order = np.argsort(self.r2, kind="stable")
         p_B = np.einsum("kj,kji->ki", self.bary, ix.tri[self.face])
@@ -177,7 +175,6 @@ class ParticleFilter:
         obs = {}
         for bi, k in enumerate(ix.bodies):
             for lk in loc.model.bodies[k].links:
-                r = int(loc._rank[bi])
-                obs[lk] = "unique" if r >= 6 else ("finite" if r == 5 else "family")
+                obs[lk] = observability(int(loc._rank[bi]))
         return Estimate(True, stat, loc.detect_threshold, hyps[0], hyps, region, obs,
                         {"nnls_solves": float(self.P), "particles": float(self.P)})

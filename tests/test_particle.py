@@ -46,7 +46,8 @@ def test_update_without_a_particle_filter_localizes_each_sample():
         tau = truth_tau(model, c, k)[0] + rng.normal(scale=0.05, size=model.n_joints)
         a, b = loc.update(c["q"], tau), loc.localize(c["q"], tau)
         assert a.detected == b.detected
-        if b.best is not None:
+        assert a.localized == b.localized
+        if b.localized:
             assert (a.best.link, a.best.face) == (b.best.link, b.best.face)
             assert a.best.residual == b.best.residual
             np.testing.assert_array_equal(a.best.point_world, b.best.point_world)
