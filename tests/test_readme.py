@@ -32,14 +32,6 @@ def _param(line: int, code: str, skipped: bool):
     marks = []
     if skipped:
         marks.append(pytest.mark.skip(reason=f"README.md:{line} is marked {SKIP}"))
-    elif "loc.localize(q, tau)" in code:
-        # the localizer snippet uses q and tau that no earlier line defines; the README is
-        # to make them with touchloc.localize.sample_contact (a new public helper). When it
-        # does, this block passes and the strict xfail says so: remove this branch then.
-        marks.append(pytest.mark.xfail(
-            raises=NameError, strict=True,
-            reason="README's localizer snippet uses undefined q, tau until it makes them with "
-                   "touchloc.localize.sample_contact"))
     return pytest.param(line, code, marks=marks, id=f"README.md:{line}")
 
 
