@@ -8,10 +8,12 @@ forces act, at the pose *before* the step; so the torque ``Σ Jᵀ f`` uses the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from touchloc.envs.arm import Arm
+from touchloc.envs.sim import ContactPoint
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,27 @@ class Contact:
     other_link: int
 
 
+def _force_on_a(cp: ContactPoint) -> np.ndarray:
+    """(3,) N the contact ``cp`` applies to its body A."""
+    return (cp.normal_force * np.asarray(cp.normal_BA, float)
+            + cp.friction1 * np.asarray(cp.dir1, float) + cp.friction2 * np.asarray(cp.dir2, float))
+
+
+def net_force(arm: Arm) -> np.ndarray | None:
+    """(3,) N: the sum of the forces other bodies exert on ``arm`` in the step just taken
+    (self-contacts cancel and are left out); None when PyBullet lists no contact point."""
+    cps = arm.sim.contact_points(arm.id)
+    if not cps:
+        return None
+    f = np.zeros(3)
+    for cp in cps:
+        if cp.body_a == cp.body_b:
+            continue
+        s = 1.0 if cp.body_a == arm.id else -1.0
+        f += s * _force_on_a(cp)
+    return f
+
+
 def contacts(arm: Arm, include_inactive: bool = False) -> list[Contact]:
     """Every contact between ``arm`` and other bodies in the step just taken.
 
@@ -49,19 +72,16 @@ def contacts(arm: Arm, include_inactive: bool = False) -> list[Contact]:
         raise RuntimeError(
             "no pre-step state: step the simulator first (with record_link_frames=True)"
         )
-    c = arm.sim.client
     out: list[Contact] = []
-    # getContactPoints(bodyA=arm) also lists pairs where PyBullet stored the arm as B, so
-    # check each point and flip to the arm's side when needed.
-    for cp in c.getContactPoints(bodyA=arm.id):
-        a_is_arm = cp[1] == arm.id
-        if cp[1] == cp[2]:
+    # the arm may be stored as B: check each point and flip to the arm's side when needed
+    for cp in arm.sim.contact_points(arm.id):
+        a_is_arm = cp.body_a == arm.id
+        if cp.body_a == cp.body_b:
             continue  # self-contact: internal force, no net joint torque from outside
-        link_index = cp[3] if a_is_arm else cp[4]
-        p_WC = np.array(cp[5] if a_is_arm else cp[6], float)
-        n_BA = np.array(cp[7], float)  # contactNormalOnB: points from B towards A
-        # Bullet applies +λ n, +λ1 d1, +λ2 d2 to body A and the opposite to B.
-        f_A = cp[9] * n_BA + cp[10] * np.array(cp[11], float) + cp[12] * np.array(cp[13], float)
+        link_index = cp.link_a if a_is_arm else cp.link_b
+        p_WC = np.array(cp.p_WA if a_is_arm else cp.p_WB, float)
+        n_BA = np.array(cp.normal_BA, float)
+        f_A = _force_on_a(cp)
         if not include_inactive and not f_A.any():
             continue
         sign = 1.0 if a_is_arm else -1.0
@@ -81,13 +101,28 @@ def contacts(arm: Arm, include_inactive: bool = False) -> list[Contact]:
                 p_LC=p_LC,
                 normal_W=normal_W,
                 f_W=f_W,
-                normal_force=float(cp[9]),
-                distance=float(cp[8]),
-                other=int(cp[2] if a_is_arm else cp[1]),
-                other_link=int(cp[4] if a_is_arm else cp[3]),
+                normal_force=float(cp.normal_force),
+                distance=float(cp.distance),
+                other=int(cp.body_b if a_is_arm else cp.body_a),
+                other_link=int(cp.link_b if a_is_arm else cp.link_a),
             )
         )
     return out
+
+
+def summary(points: list[Contact]) -> dict[str, Any]:
+    """One contact standing for ``points`` (non-empty): ``link`` of the strongest point, the
+    force-weighted mean point ``p_W`` (3,) m and unit normal ``n_W`` (3,), and ``force``, the
+    magnitude (N) of their net force."""
+    f = np.array([p.f_W for p in points])
+    mag = np.linalg.norm(f, axis=1)
+    w = mag / max(mag.sum(), 1e-12)
+    top = points[int(np.argmax(mag))]
+    nrm = (w[:, None] * np.array([p.normal_W for p in points])).sum(axis=0)
+    return dict(
+        link=top.link, p_W=(w[:, None] * np.array([p.p_WC for p in points])).sum(axis=0),
+        n_W=nrm / max(np.linalg.norm(nrm), 1e-12), force=float(np.linalg.norm(f.sum(0))),
+    )
 
 
 def contact_torque(arm: Arm, points: list[Contact]) -> np.ndarray:

@@ -8,11 +8,42 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from collections.abc import Callable
+from typing import NamedTuple
 
 import pybullet as p
 
 TIMESTEP = 1e-3  # s; every estimator and the ground truth assume one fixed step
+
+
+class ContactPoint(NamedTuple):
+    """One contact point of the last physics step, as PyBullet reports it (body ids, link
+    indices with -1 for a base). Positions m in world W; ``normal_BA`` (3,) unit points from B
+    towards A; Bullet applies ``normal_force · normal_BA + friction1 · dir1 + friction2 · dir2``
+    (N) to A and the opposite to B."""
+
+    flag: int
+    body_a: int
+    body_b: int
+    link_a: int
+    link_b: int
+    p_WA: tuple[float, float, float]
+    p_WB: tuple[float, float, float]
+    normal_BA: tuple[float, float, float]
+    distance: float  # m, negative when penetrating
+    normal_force: float
+    friction1: float
+    dir1: tuple[float, float, float]
+    friction2: float
+    dir2: tuple[float, float, float]
+
+
+def display_available() -> bool:
+    """Whether a GUI window can open: on Linux a ``DISPLAY`` or ``WAYLAND_DISPLAY`` is set."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class Simulator:
@@ -31,6 +62,12 @@ class Simulator:
     ) -> None:
         if not timestep > 0.0:
             raise ValueError(f"timestep must be positive, got {timestep}")
+        if gui and not display_available():
+            # PyBullet's GUI connect without a display exits the whole process (or hangs)
+            raise RuntimeError(
+                "a PyBullet GUI needs a display, and neither DISPLAY nor WAYLAND_DISPLAY is "
+                "set: use render_mode='rgb_array' (or None) on a headless machine"
+            )
         self.client = Client(p.GUI if gui else p.DIRECT)
         self.timestep = float(timestep)
         self.gravity = tuple(float(g) for g in gravity)
@@ -68,6 +105,11 @@ class Simulator:
     def remove_body(self, name: str) -> None:
         """Delete the body ``name`` from the world."""
         self.client.removeBody(self.bodies.pop(name))
+
+    def contact_points(self, body_id: int) -> list[ContactPoint]:
+        """Every contact point of the last physics step that involves ``body_id`` (as A or as
+        B: PyBullet lists a pair once, in either order)."""
+        return [ContactPoint._make(cp) for cp in self.client.getContactPoints(bodyA=body_id)]
 
     # -- stepping ---------------------------------------------------------------------------
     def add_pre_step(self, fn: Callable[[], None]) -> None:
