@@ -51,6 +51,34 @@ def statistic(tau: np.ndarray, L: np.ndarray) -> float:
     return float(w @ w)
 
 
+class Detector:
+    """The chi-square contact test for ``n`` joints, set up once for a stream of readings.
+
+    ``noise_std`` as in :func:`noise_cholesky`; ``threshold`` is the quantile at
+    ``false_alarm_rate`` (per test). With a scalar noise std the whitening is a division.
+    """
+
+    def __init__(self, n: int, noise_std: float | np.ndarray,
+                 false_alarm_rate: float = 1e-6) -> None:
+        self.n = int(n)
+        self.L = noise_cholesky(noise_std, self.n)
+        self.threshold = threshold(self.n, false_alarm_rate)
+        s = np.asarray(noise_std, dtype=float)
+        self._sigma = float(s) if s.ndim == 0 else None
+
+    def statistic(self, tau: np.ndarray) -> float:
+        """Whitened squared norm ``||L^-1 tau||^2`` of ``tau`` (n,) N·m (dimensionless)."""
+        if self._sigma is None:
+            return statistic(tau, self.L)
+        w = tau / self._sigma
+        return float(w @ w)
+
+    def test(self, tau: np.ndarray) -> tuple[bool, float]:
+        """``(detected, statistic)`` of ``tau`` (n,) N·m."""
+        s = self.statistic(tau)
+        return s > self.threshold, s
+
+
 def detect(
     tau: np.ndarray, noise_std: float | np.ndarray, false_alarm_rate: float = 1e-6
 ) -> tuple[bool, float, float]:
@@ -60,7 +88,6 @@ def detect(
     squared norm exceeds the chi-square quantile at ``false_alarm_rate``.
     """
     tau = as_vector(tau, "tau")
-    L = noise_cholesky(noise_std, tau.shape[0])
-    s = statistic(tau, L)
-    t = threshold(tau.shape[0], false_alarm_rate)
-    return s > t, s, t
+    d = Detector(tau.shape[0], noise_std, false_alarm_rate)
+    detected, s = d.test(tau)
+    return detected, s, d.threshold
