@@ -20,6 +20,11 @@ of the episode's seed):
 
 Because the obstacle is static and on the straight nominal path, re-running the nominal
 motion after backing off hits it again: a recovery has to go around it.
+
+Outcome of a control step (:meth:`RecoveryTask.outcome`): damage when the contact force is
+above the robot's ``force_limit`` or a joint is at its position limit; success out of contact,
+every joint within ``GOAL_TOL`` of the goal, without damage; either ends the episode. The
+reward's terms and weights: :mod:`touchloc.envs.reward`.
 """
 
 from __future__ import annotations
@@ -32,11 +37,14 @@ from scipy.spatial.transform import Rotation
 
 from touchloc.envs.freespace import hull_halfspaces
 from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, link_surfaces
+from touchloc.envs.reward import RewardWeights, reward_terms
 from touchloc.envs.scenarios import smoothstep
 from touchloc.localize.kinematics import forward_kinematics
 from touchloc.localize.urdf import Chain
 
 SHAPES = ("box", "sphere", "cylinder")
+GOAL_TOL = 0.05  # rad, every joint
+LIMIT_TOL = 2e-3  # rad from a position limit counts as hitting it
 
 
 @dataclass(frozen=True)
@@ -242,8 +250,21 @@ def support_radius(shape: Shape) -> float:
     raise TypeError(f"unsupported obstacle shape {shape!r}")
 
 
+@dataclass(frozen=True)
+class Outcome:
+    """What one control step earned: the weighted reward ``terms`` (their sum is ``reward``),
+    ``success``, ``damage`` (why, or "" for none) and whether the episode ends."""
+
+    terms: dict[str, float]
+    reward: float
+    success: bool
+    damage: str
+    terminated: bool
+
+
 class RecoveryTask:
-    """Samples :class:`Scenario` s for one robot (see the module docstring for the law)."""
+    """Samples :class:`Scenario` s for one robot (see the module docstring for the law) and
+    judges each control step (:meth:`outcome`), rewarding it with ``reward_weights``."""
 
     def __init__(
         self,
@@ -258,6 +279,7 @@ class RecoveryTask:
         start_goal_clearance: float = 0.04,
         max_attempts: int = 300,
         samples: int = 100,
+        reward_weights: RewardWeights | None = None,
     ) -> None:
         lo, hi = (float(x) for x in obstacle_size)
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
@@ -274,6 +296,10 @@ class RecoveryTask:
         self.clearance = float(start_goal_clearance)
         self.max_attempts = int(max_attempts)
         self.samples = int(samples)
+        self.weights = reward_weights or RewardWeights()
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        self.has_limits = np.asarray(has_limits, bool)
         n = chain.n_joints
         margin = 0.1
         self.lo = np.where(has_limits, lower + margin, -2.0 * np.pi)
@@ -283,6 +309,34 @@ class RecoveryTask:
         if self.q_center.shape != (n,) or self.q_spread.shape != (n,):
             raise ValueError(f"config {config.robot}: q_center/q_spread must have {n} entries")
         self._link_idx = {name: chain.link_index(name) for name in geometry.links}
+
+    # -- judging a step ---------------------------------------------------------------------
+    def damage(self, force: float, q: np.ndarray) -> str:
+        """Why the step at contact ``force`` N ending at ``q`` (n,) rad damaged the robot, or
+        "" (force above ``force_limit`` first, then a joint at its position limit)."""
+        if force > self.config.force_limit:
+            return f"contact force {force:.0f} N > {self.config.force_limit} N"
+        lim = self.has_limits & ((q <= self.lower + LIMIT_TOL) | (q >= self.upper - LIMIT_TOL))
+        if lim.any():
+            return f"joint limit at joints {np.flatnonzero(lim).tolist()}"
+        return ""
+
+    def outcome(self, scenario: Scenario, q: np.ndarray, force: float, in_contact: bool,
+                d_goal_before: float, clear_before: float, clear: float,
+                retreat_speed: float, recontact: bool) -> Outcome:
+        """Judge a control step that ended at ``q`` (n,) rad with contact ``force`` N (over the
+        step), ``in_contact`` or not, having started ``d_goal_before`` rad from the goal;
+        clearances m before and after, the estimated ``retreat_speed`` m/s, and whether it
+        touched the obstacle again after a separation (``recontact``)."""
+        damage = self.damage(force, q)
+        at_goal = bool(np.abs(q - scenario.q_goal).max() < GOAL_TOL)
+        success = at_goal and not in_contact and not damage
+        progress = 0.0 if in_contact else d_goal_before - float(
+            np.linalg.norm(q - scenario.q_goal))
+        terms = reward_terms(self.weights, force, clear_before, clear, retreat_speed, progress,
+                             recontact, success, bool(damage))
+        return Outcome(terms, float(sum(terms.values())), success, damage,
+                       success or bool(damage))
 
     # -- pieces ----------------------------------------------------------------------------
     def _frames(self, Q: np.ndarray) -> np.ndarray:
