@@ -43,9 +43,9 @@ def run(args: argparse.Namespace) -> int:
               f"{np.round(sc.p_WO, 3).tolist()} m, hit at {sc.s_contact:.0%} of the nominal path")
         est = u.last_estimate
         tc = u.true_contact or {}
-        t_det = (u.sim.n_steps - u._n_motion) * u.sim.timestep
+        t_det = (u.sim.n_steps - u.episode.n_motion) * u.sim.timestep
         print(f"detected at t = {t_det:.3f} s after the start of motion "
-              f"(statistic {u.statistic:.0f} > {u._threshold:.0f})")
+              f"(statistic {u.episode.statistic:.0f} > {u.sensing.threshold:.0f})")
         print(f"  true contact      link {tc.get('link', '-'):18s} p_W = "
               f"{np.round(tc.get('p_W', np.zeros(3)), 3).tolist()} m")
         h = u.last_hypothesis
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
             name = "retreat_localized"
         policy.reset(info)
         done, steps, ret = False, 0, 0.0
-        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.clear],
+        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.episode.clear],
                  "force": [tc.get("force", 0.0)],
                  "goal": [float(np.linalg.norm(u.arm.q - sc.q_goal))]}
         while not done:
@@ -140,7 +140,7 @@ def _snapshots(env, est, tc: dict) -> dict:
     tau_fit = None
     if h is not None:
         tau_fit = u.model.torque(u.arm.q, h.link, h.point_world, h.force_world)
-    return {"scene": scene, "zoom": zoom, "tau": u.tau.copy(), "tau_fit": tau_fit,
+    return {"scene": scene, "zoom": zoom, "tau": u.episode.tau.copy(), "tau_fit": tau_fit,
             "p_est": p_est, "p_true": p_true}
 
 

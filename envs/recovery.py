@@ -64,30 +64,28 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from touchloc.envs.arm import Arm
-from touchloc.envs.contacts import contacts
+from touchloc.envs.contacts import contacts, net_force, summary
 from touchloc.envs.freespace import extend_trail, free_poses, link_poses, plausible
-from touchloc.envs.observer import MomentumObserver, TorqueSensor
+from touchloc.envs.observation import ObservationLayout
 from touchloc.envs.obstacles import fcl_geometry, spawn
-from touchloc.envs.reward import TERMS, RewardWeights, reward_terms
-from touchloc.envs.sim import Simulator
+from touchloc.envs.reward import TERMS, RewardWeights
+from touchloc.envs.robot import MAX_LEAD, Robot
+from touchloc.envs.sensing import Sensing
+from touchloc.envs.sim import Simulator, display_available
 from touchloc.envs.task import (
     CONFIGS,
+    GOAL_TOL,
     ArmGeometry,
     RecoveryTask,
     Scenario,
     support_radius,
 )
 from touchloc.localize import Localizer, RobotModel
-from touchloc.localize.detect import threshold
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.model import with_edge_faces
 
 CONTROL_DT = 0.02  # s per env step (50 Hz)
-GOAL_TOL = 0.05  # rad, every joint
-MAX_LEAD = 0.2  # rad, reference ahead of the arm at most
 CLEAR_DISTANCE = 0.02  # m of true clearance that counts as cleared in time_to_clear
-LIMIT_TOL = 2e-3  # rad from a position limit counts as hitting it
 FALSE_ALARM = 1e-6  # per test, detector and localizer
 LOCALIZATION = ("estimate", "oracle", "none")
 START_MODES = ("detection", "motion")
@@ -162,7 +160,7 @@ class RobotInfo:
     #: the localizer the env runs: ``robot_model`` options (surface, in_plane, edges) and
     #: ``Localizer`` keywords (friction, noise_std, false_alarm_rate), to run it again
     localizer: dict[str, Any] = field(default_factory=dict)
-    max_lead: float = 0.2  # rad the position reference may lead the arm (MAX_LEAD)
+    max_lead: float = MAX_LEAD  # rad the position reference may lead the arm
     sensing: str = "estimate"  # what the contact fields of the observation hold (localization)
     links: tuple[str, ...] = ()  # the base and the links, as ``arm_geometry`` takes them
 
@@ -171,14 +169,73 @@ class RobotInfo:
         return make_localizer(self.urdf, self.localizer)
 
 
+@dataclass
+class ContactFields:
+    """The contact fields of the observation: body index in the one-hot (-1: none), link
+    name, point ``p_W`` (3,) m, normal ``n_W`` (3,), force N and link confidence."""
+
+    body: int = -1
+    link: str = ""
+    point: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    normal: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    force: float = 0.0
+    confidence: float = 0.0
+
+
+@dataclass
+class Episode:
+    """Everything one episode changes; ``reset()`` starts a new one.
+
+    Sensing (the last substep's reading), ground truth (PyBullet's contacts, the fcl
+    clearance), contact memory shown in the observation, and the known free space
+    (configurations passed with the detector quiet, ``trail``, with their link poses).
+    """
+
+    scenario: Scenario
+    obstacle: fcl.CollisionObject  # the scenario's obstacle for clearance queries
+    r_obstacle: float  # m, its bounding radius
+    goal_X: np.ndarray  # link poses at the goal (freespace.link_poses)
+    tau: np.ndarray
+    statistic: float = 0.0
+    detected: bool = False
+    t_first_detect: float | None = None
+    n_detect: int = 0  # simulator step of the first detection
+    n_motion: int = 0  # simulator step at which the motion starts (after the tare)
+    contact: ContactFields = field(default_factory=ContactFields)
+    true_contact: dict[str, Any] | None = None
+    in_contact: bool = False
+    ever_contact: bool = False
+    separated: bool = False
+    t_separation: float | None = None
+    t_clear: float | None = None
+    recontacts: int = 0
+    peak_force: float = 0.0
+    step_force: float = 0.0
+    impulse: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    clear: float = 0.0
+    damage: str = ""
+    success: bool = False
+    n_steps: int = 0
+    last_estimate: Any = None
+    last_hypothesis: Any = None  # the hypothesis of last_estimate shown in the observation
+    trail: list[np.ndarray] = field(default_factory=list)
+    trail_X: list[np.ndarray] = field(default_factory=list)
+
+
 class RecoveryEnv(gym.Env):
     """Recover from an unmodeled collision (see the module docstring for every detail).
 
     Args: ``robot`` 'planar' | 'curved' | 'panda'; ``localization`` 'estimate' | 'oracle' |
     'none'; ``sensor`` a torque-sensor preset; ``surface`` which meshes the localizer searches
     ('collision': what PyBullet collides with); ``friction`` the localizer's μ; ``render_mode``
-    'rgb_array' | 'human'; ``reward_weights`` a :class:`RewardWeights`; ``obstacle_size``
-    (min, max) m of every obstacle dimension; ``strategy`` passed to the Localizer when given.
+    'rgb_array' | 'human' (a window: needs a display, ``RuntimeError`` at once without one);
+    ``reward_weights`` a :class:`RewardWeights`; ``obstacle_size`` (min, max) m of every
+    obstacle dimension; ``strategy`` passed to the Localizer when given.
+
+    Parts: ``sim`` (:class:`Simulator`), ``robot`` (:class:`Robot`: ``arm`` and its velocity
+    interface), ``sensing`` (:class:`Sensing`: τ̂ and detection each substep), ``task``
+    (:class:`RecoveryTask`: scenarios, reward, success, damage), ``localizer``; the current
+    episode's state is ``episode`` (:class:`Episode`).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": int(round(1 / CONTROL_DT))}
@@ -206,11 +263,12 @@ class RecoveryEnv(gym.Env):
             raise ValueError(f"unknown robot {robot!r}; robots are {sorted(CONFIGS)}")
         if localization not in LOCALIZATION:
             raise ValueError(f"localization must be one of {LOCALIZATION}, got {localization!r}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, "
-                f"got {render_mode!r}"
-            )
+        modes = type(self).metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+        if not display_available():
+            # what this instance can render here: env checkers then skip the window
+            self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
         self.config = CONFIGS[robot]
         self.localization = localization
         self.render_mode = render_mode
@@ -218,13 +276,13 @@ class RecoveryEnv(gym.Env):
         self._closed = False
 
         self.sim = Simulator(gui=render_mode == "human")
-        self.arm = Arm(self.sim, robot, record_link_frames=False)
-        self.sensor = TorqueSensor(self.arm.dof, sensor, dt=self.sim.timestep)
-        self.observer = MomentumObserver(self.arm)
+        self.robot = Robot(self.sim, robot, self.config.max_speed, CONTROL_DT)
+        self.arm = self.robot.arm
+        self.sensing = Sensing(self.arm, sensor, FALSE_ALARM)
         # the localizer's settings, once: RobotInfo hands them to controllers that localize
         self._localizer_kw = dict(surface=surface, in_plane=self.config.planar,
                                   edges=self.config.planar, friction=friction,
-                                  noise_std=self.sensor.noise_std, false_alarm_rate=FALSE_ALARM,
+                                  noise_std=self.sensing.noise_std, false_alarm_rate=FALSE_ALARM,
                                   **({} if strategy is None else {"strategy": strategy}))
         self.model = robot_model(self.arm.urdf, surface, in_plane=self.config.planar,
                                  edges=self.config.planar)
@@ -242,56 +300,32 @@ class RecoveryEnv(gym.Env):
         self.task = RecoveryTask(
             self.config, chain, self.arm.lower, self.arm.upper, self.arm.has_limits,
             self.geometry, self.arm.base_name, obstacle_size=obstacle_size,
+            reward_weights=self.weights,
         )
 
         n = self.arm.dof
-        self.n_sub = int(round(CONTROL_DT / self.sim.timestep))
-        vlim = np.where(self.arm.velocity_limit > 0, self.arm.velocity_limit, np.inf)
-        self.max_speed = np.minimum(self.config.max_speed, 0.5 * vlim)
-        self._sigma = self.sensor.noise_std
-        self._threshold = threshold(n, FALSE_ALARM)
         self.bodies = tuple(b.name for b in self.model.bodies)
         self._chain_index = {b.name: chain.link_index(b.name) for b in self.model.bodies}
-        self._frame_index = {nm: i for i, nm in enumerate(chain.link_names)}
-        self._geom_chain = [(nm, chain.link_index(nm)) for nm in self.geometry.links]
-        self._frame_of = dict(self._geom_chain)
+        self._frame_of = {nm: chain.link_index(nm) for nm in self.geometry.links}
 
-        # observation layout and bounds
-        K = len(self.bodies)
-        sizes = [("q", n), ("qd", n), ("tau", n), ("detected", 1), ("goal", n),
-                 ("t_detect", 1), ("link", K), ("p_W", 3), ("n_W", 3), ("force", 1),
-                 ("confidence", 1)]
-        self.layout: dict[str, slice] = {}
-        i = 0
-        for name, size in sizes:
-            self.layout[name] = slice(i, i + size)
-            i += size
-        q_lo = np.where(self.arm.has_limits, self.arm.lower, -4.0 * np.pi)
-        q_hi = np.where(self.arm.has_limits, self.arm.upper, 4.0 * np.pi)
-        v = np.where(np.isfinite(vlim), 2.0 * vlim, 20.0)
-        e = np.where(self.arm.effort_limit > 0, 2.0 * self.arm.effort_limit, 1e3)
-        t_max = self.config.max_episode_steps * CONTROL_DT + 60.0
-        reach = 4.0
-        lows = [q_lo, -v, -e, [0.0], q_lo, [0.0], np.zeros(K), -reach * np.ones(3),
-                -np.ones(3), [0.0], [0.0]]
-        highs = [q_hi, v, e, [1.0], q_hi, [t_max], np.ones(K), reach * np.ones(3),
-                 np.ones(3), [10.0 * self.config.force_limit], [1.0]]
-        self._obs_low = np.concatenate(lows).astype(np.float32)
-        self._obs_high = np.concatenate(highs).astype(np.float32)
-        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
+        self.obs_layout = ObservationLayout(self.arm, len(self.bodies),
+                                            self.config.max_episode_steps * CONTROL_DT,
+                                            self.config.force_limit)
+        self.layout: dict[str, slice] = self.obs_layout.layout
+        self.observation_space = self.obs_layout.space
         self.action_space = spaces.Box(-1.0, 1.0, (n,), dtype=np.float32)
         self.robot_info = RobotInfo(
             robot=robot, urdf=self.arm.urdf, dof=n, lower=self.arm.lower.copy(),
             upper=self.arm.upper.copy(), has_limits=self.arm.has_limits.copy(),
-            max_speed=self.max_speed.copy(), control_dt=CONTROL_DT, goal_tol=GOAL_TOL,
+            max_speed=self.robot.max_speed.copy(), control_dt=CONTROL_DT, goal_tol=GOAL_TOL,
             layout=dict(self.layout), bodies=self.bodies,
             localizer=dict(self._localizer_kw),
-            links=(self.arm.base_name, *self.arm.link_names), max_lead=MAX_LEAD,
+            links=(self.arm.base_name, *self.arm.link_names), max_lead=self.robot.max_lead,
             sensing=localization,
         )
         self._renderer = None
-        self.obstacle = None
-        self.scenario: Scenario | None = None
+        self.obstacle = None  # the obstacle's body in the simulator
+        self.episode: Episode | None = None
         self._ready = False
 
     def _warm_up(self) -> None:
@@ -309,6 +343,32 @@ class RecoveryEnv(gym.Env):
             self.localizer.localize(q, t, force=True)
         self.localizer.reset()
 
+    # -- what the current episode shows ----------------------------------------------------
+    @property
+    def scenario(self) -> Scenario | None:
+        """The current episode's scenario (None before the first reset)."""
+        return None if self.episode is None else self.episode.scenario
+
+    @property
+    def true_contact(self) -> dict[str, Any] | None:
+        """PyBullet's contact at the last control step that had one (link, p_W, n_W, force)."""
+        return None if self.episode is None else self.episode.true_contact
+
+    @property
+    def in_contact(self) -> bool:
+        """Whether the arm touched the obstacle in the last substep of the last step."""
+        return self.episode is not None and self.episode.in_contact
+
+    @property
+    def last_estimate(self):
+        """The localizer's Estimate at the last control step (None: not localized then)."""
+        return None if self.episode is None else self.episode.last_estimate
+
+    @property
+    def last_hypothesis(self):
+        """The hypothesis of ``last_estimate`` that the observation shows."""
+        return None if self.episode is None else self.episode.last_hypothesis
+
     # -- episode ---------------------------------------------------------------------------
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -322,8 +382,7 @@ class RecoveryEnv(gym.Env):
         if start not in START_MODES:
             raise ValueError(f"options['start'] must be one of {START_MODES}, got {start!r}")
         for _ in range(MAX_NOMINAL_RETRIES):
-            scen = self.task.sample(self.np_random)
-            self._setup(scen)
+            self._begin(self.task.sample(self.np_random))
             if start == "motion" or self._run_nominal():
                 break
         else:
@@ -338,79 +397,50 @@ class RecoveryEnv(gym.Env):
             self.render()
         return obs, info
 
-    def _setup(self, scen: Scenario) -> None:
-        self.scenario = scen
+    def _begin(self, scen: Scenario) -> None:
+        """Set up ``scen`` and tare the sensor at rest at the start (the robot does this
+        before moving)."""
         if self.obstacle is not None:
             self.sim.remove_body(self.obstacle.name)
             self.obstacle = None
-        self.arm.reset(scen.q_start)
+        self.robot.reset(scen.q_start)
         self.obstacle = spawn(self.sim, scen.shape, scen.p_WO, scen.R_WO, arms=self.arm,
                               name="obstacle")
-        self._fcl_obstacle = fcl.CollisionObject(
-            fcl_geometry(scen.shape), fcl.Transform(scen.R_WO, scen.p_WO)
+        self.episode = Episode(
+            scenario=scen,
+            obstacle=fcl.CollisionObject(fcl_geometry(scen.shape),
+                                         fcl.Transform(scen.R_WO, scen.p_WO)),
+            r_obstacle=support_radius(scen.shape),
+            goal_X=link_poses(self.model.chain, self._frame_of, scen.q_goal),
+            tau=np.zeros(self.arm.dof),
         )
-        self._r_obstacle = support_radius(scen.shape)
-        self.observer.reset()
-        self.sensor.reset(rng=int(self.np_random.integers(2**62)))
-        self.tau = np.zeros(self.arm.dof)
-        self.statistic = 0.0
-        self.detected = False
-        self.t_first_detect: float | None = None
-        self.q_ref = np.asarray(scen.q_start, float).copy()
-        # contact memory shown in the observation
-        self.c_body = -1
-        self.c_point = np.zeros(3)
-        self.c_normal = np.zeros(3)
-        self.c_force = 0.0
-        self.c_conf = 0.0
-        self.c_link_name = ""
-        self.true_contact: dict[str, Any] | None = None
-        self.in_contact = False
-        self.ever_contact = False
-        self.separated = False
-        self.t_separation: float | None = None
-        self.t_clear: float | None = None
-        self.recontacts = 0
-        self.peak_force = 0.0
-        self.step_force = 0.0
-        self._impulse = np.zeros(3)
-        self.damage = ""
-        self.success = False
-        self.n_steps = 0
-        self.last_estimate = None
-        self.last_hypothesis = None  # the hypothesis of last_estimate shown in the observation
-        self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
-        self._trail_X: list[np.ndarray] = []  # their link poses (freespace.link_poses)
-        self._goal_X = link_poses(self.model.chain, self._frame_of, scen.q_goal)
-        # sensor tare at rest at the start (the robot does this before moving)
-        self.arm.hold(scen.q_start)
-        for _ in range(self.sensor.spec.tare_steps):
+        self.sensing.reset(seed=int(self.np_random.integers(2**62)))
+        self.robot.track(scen.q_start)
+        for _ in range(self.sensing.tare_steps):
             self._substep()
         # the tare's own readings carry the untared bias: they are not detections
-        self.detected = False
-        self.t_first_detect = None
-        self.statistic = 0.0
-        self.t_motion = self.sim.time
-        self._n_motion = self.sim.n_steps
-        self.clear = self._clearance()
+        ep = self.episode
+        ep.detected = False
+        ep.t_first_detect = None
+        ep.statistic = 0.0
+        ep.n_motion = self.sim.n_steps
+        ep.clear = self._clearance()
 
     def _run_nominal(self) -> bool:
         """Run the nominal motion until the detector fires; False if it never does."""
-        scen = self.scenario
-        n_total = int(np.ceil((scen.duration + 0.3) / self.sim.timestep))
+        scen, ep, dt = self.episode.scenario, self.episode, self.sim.timestep
+        n_total = int(np.ceil((scen.duration + 0.3) / dt))
         for k in range(n_total):
-            q_d, qd_d = scen.q_nominal((k + 1) * self.sim.timestep)
-            self.arm.set_target(q_d, qd_d)
+            self.robot.track(*scen.q_nominal((k + 1) * dt))
             self._substep()
-            if self.detected:
+            if ep.detected:
                 # one more substep with link frames recorded: contacts() refer to them
-                q_d, qd_d = scen.q_nominal((k + 2) * self.sim.timestep)
-                self.arm.set_target(q_d, qd_d)
+                self.robot.track(*scen.q_nominal((k + 2) * dt))
                 self.arm.record_link_frames = True
                 self._substep()
                 self.arm.record_link_frames = False
-                self._update_contact(first=True)
-                self.q_ref = self.arm.q
+                self._update_contact()
+                self.robot.follow_from_here()
                 return True
         return False
 
@@ -419,207 +449,167 @@ class RecoveryEnv(gym.Env):
         if not self._ready:
             raise RuntimeError("call reset() before step() (and again after an episode ends)")
         a = self._check_action(action)
-        qd_cmd = a * self.max_speed
+        ep = self.episode
         q = self.arm.q
-        self.q_ref = np.clip(self.q_ref, q - MAX_LEAD, q + MAX_LEAD)
-        lo = np.where(self.arm.has_limits, self.arm.lower, -np.inf)
-        hi = np.where(self.arm.has_limits, self.arm.upper, np.inf)
-        dt = self.sim.timestep
-        d_goal_before = float(np.linalg.norm(q - self.scenario.q_goal))
-        clear_before = self.clear
-        was_in_contact = self.in_contact
-        self._impulse = np.zeros(3)
-        self.arm.set_target(self.q_ref, qd_cmd, ramp=True)
-        self.q_ref = np.clip(self.q_ref + self.n_sub * dt * qd_cmd, lo, hi)
-        for k in range(self.n_sub):
-            if k == self.n_sub - 1:
-                self.arm.record_link_frames = True  # contacts() of the last substep need them
-            self._substep()
-        self.arm.record_link_frames = False
-        # contact force = impulse over the control step / its length: PyBullet's 1 ms rigid
-        # impact spikes scale with the solver and step, the momentum exchanged does not
-        self.step_force = float(np.linalg.norm(self._impulse)) / CONTROL_DT
-        self.n_steps += 1
-        recontact = self._update_contact(first=False, was_in_contact=was_in_contact)
-        self.clear = self._clearance()
-        if (self.t_clear is None and self.ever_contact and self.t_first_detect is not None
-                and self.clear >= CLEAR_DISTANCE):
-            self.t_clear = self._since_detection()
+        d_goal_before = float(np.linalg.norm(q - ep.scenario.q_goal))
+        clear_before, was_in_contact = ep.clear, ep.in_contact
+        self.robot.command(a)
+        self._control_period()
+        recontact = self._update_contact(was_in_contact)
+        ep.clear = self._clearance()
+        if (ep.t_clear is None and ep.ever_contact and ep.t_first_detect is not None
+                and ep.clear >= CLEAR_DISTANCE):
+            ep.t_clear = self._since_detection()
         q, qd = self.arm.state
-        if self.step_force > self.config.force_limit:
-            self.damage = f"contact force {self.step_force:.0f} N > {self.config.force_limit} N"
-        lim = self.arm.has_limits & (
-            (q <= self.arm.lower + LIMIT_TOL) | (q >= self.arm.upper - LIMIT_TOL)
-        )
-        if lim.any() and not self.damage:
-            self.damage = f"joint limit at joints {np.flatnonzero(lim).tolist()}"
-        at_goal = bool(np.abs(q - self.scenario.q_goal).max() < GOAL_TOL)
-        self.success = at_goal and not self.in_contact and not self.damage
-        progress = 0.0 if self.in_contact else d_goal_before - float(
-            np.linalg.norm(q - self.scenario.q_goal))
-        terms = reward_terms(
-            self.weights, self.step_force, clear_before, self.clear,
-            self._retreat_speed(q, qd), progress, recontact, self.success, bool(self.damage),
-        )
-        self.peak_force = max(self.peak_force, self.step_force)
-        terminated = self.success or bool(self.damage)
-        if terminated:
-            self._ready = False
+        out = self.task.outcome(ep.scenario, q, ep.step_force, ep.in_contact, d_goal_before,
+                                clear_before, ep.clear, self._retreat_speed(q, qd), recontact)
+        ep.damage, ep.success = out.damage, out.success
+        ep.peak_force = max(ep.peak_force, ep.step_force)
+        self._ready = not out.terminated
         obs = self._observe()
         if self.render_mode == "human":
             self.render()
-        return obs, float(sum(terms.values())), terminated, False, self._info(terms)
+        return obs, out.reward, out.terminated, False, self._info(out.terms)
 
     def _since_detection(self) -> float:
         # from step counts, not differences of the float clock: those round differently at
         # different absolute times, and same-seed episodes must replay bit for bit
-        if self.t_first_detect is None:
+        if self.episode.t_first_detect is None:
             return 0.0
-        return (self.sim.n_steps - self._n_detect) * self.sim.timestep
+        return (self.sim.n_steps - self.episode.n_detect) * self.sim.timestep
 
     # -- physics and sensing ---------------------------------------------------------------
-    def _substep(self) -> list:
-        self.sim.step()
-        tau_hat = self.observer.update()
-        self.tau = self.sensor.read(tau_hat)
-        w = self.tau / self._sigma
-        self.statistic = float(w @ w)
-        self.detected = self.statistic > self._threshold
-        if not self.detected:
-            extend_trail(self.trail, self._trail_X, self.model.chain, self._frame_of,
-                         self.arm._state()[0])
-        if self.detected and self.t_first_detect is None:
-            self.t_first_detect = self.sim.time
-            self._n_detect = self.sim.n_steps
-        return self._substep_force()
+    def _control_period(self) -> None:
+        """The substeps of one control step; ``step_force`` = the contact impulse over the
+        step / its length: PyBullet's 1 ms rigid impact spikes scale with the solver and
+        step, the momentum exchanged does not."""
+        ep = self.episode
+        ep.impulse = np.zeros(3)
+        n_sub = self.robot.n_sub
+        for k in range(n_sub):
+            if k == n_sub - 1:
+                self.arm.record_link_frames = True  # contacts() of the last substep need them
+            self._substep()
+        self.arm.record_link_frames = False
+        ep.step_force = float(np.linalg.norm(ep.impulse)) / CONTROL_DT
+        ep.n_steps += 1
 
-    def _substep_force(self, cps: list | None = None) -> list:
-        """Adds the net contact force on the arm in the substep just taken × dt to the impulse."""
-        if cps is None:
-            cps = self.sim.client.getContactPoints(bodyA=self.arm.id)
-        if cps:
-            f = np.zeros(3)
-            for cp in cps:
-                if cp[1] == cp[2]:
-                    continue
-                s = 1.0 if cp[1] == self.arm.id else -1.0
-                f += s * (cp[9] * np.asarray(cp[7]) + cp[10] * np.asarray(cp[11])
-                          + cp[12] * np.asarray(cp[13]))
-            self._impulse += f * self.sim.timestep
-        return cps
+    def _substep(self) -> None:
+        """One physics step: the reading, the free trail, the contact impulse."""
+        self.sim.step()
+        ep = self.episode
+        r = self.sensing.read()
+        ep.tau, ep.statistic, ep.detected = r.tau, r.statistic, r.detected
+        if not r.detected:
+            extend_trail(ep.trail, ep.trail_X, self.model.chain, self._frame_of, self.arm.q)
+        if r.detected and ep.t_first_detect is None:
+            ep.t_first_detect = self.sim.time
+            ep.n_detect = self.sim.n_steps
+        f = net_force(self.arm)
+        if f is not None:
+            ep.impulse += f * self.sim.timestep
 
     def _clearance(self) -> float:
         p_WL, R_WL = self.arm.link_frames()
         poses = {nm: (p_WL[i], R_WL[i]) for i, nm in enumerate(self.arm.link_names)}
         poses[self.arm.base_name] = self.arm.base_frame()
         self.geometry.pose(poses)
-        return self.geometry.distance(self._fcl_obstacle, p_WO=self.scenario.p_WO,
-                                      r_obstacle=self._r_obstacle)
+        return self.geometry.distance(self.episode.obstacle, p_WO=self.episode.scenario.p_WO,
+                                      r_obstacle=self.episode.r_obstacle)
 
-    def _update_contact(self, first: bool, was_in_contact: bool = False) -> bool:
+    def _update_contact(self, was_in_contact: bool = False) -> bool:
         """Ground truth and the contact fields after a control step; True on a re-contact."""
+        ep = self.episode
         pts = contacts(self.arm)
-        self.in_contact = bool(pts)
+        ep.in_contact = bool(pts)
         if pts:
-            f = np.array([p.f_W for p in pts])
-            mag = np.linalg.norm(f, axis=1)
-            w = mag / max(mag.sum(), 1e-12)
-            top = pts[int(np.argmax(mag))]
-            nrm = (w[:, None] * np.array([p.normal_W for p in pts])).sum(axis=0)
-            self.true_contact = dict(
-                link=top.link, p_W=(w[:, None] * np.array([p.p_WC for p in pts])).sum(axis=0),
-                n_W=nrm / max(np.linalg.norm(nrm), 1e-12), force=float(np.linalg.norm(f.sum(0))),
-            )
+            ep.true_contact = summary(pts)
         recontact = False
-        if self.in_contact:
-            if self.separated and not was_in_contact:
-                self.recontacts += 1
+        if ep.in_contact:
+            if ep.separated and not was_in_contact:
+                ep.recontacts += 1
                 recontact = True
-            self.ever_contact = True
-        elif self.ever_contact and not self.separated:
-            self.separated = True
-            self.t_separation = self._since_detection()
-        self.last_estimate = None
-        self.last_hypothesis = None
-        if self.localization == "oracle" and self.in_contact:
-            tc = self.true_contact
+            ep.ever_contact = True
+        elif ep.ever_contact and not ep.separated:
+            ep.separated = True
+            ep.t_separation = self._since_detection()
+        ep.last_estimate = None
+        ep.last_hypothesis = None
+        if self.localization == "oracle" and ep.in_contact:
+            tc = ep.true_contact
             self._set_contact(tc["link"], tc["p_W"], tc["n_W"], tc["force"], 1.0)
-        elif self.localization == "estimate" and self.detected:
-            est = self.localizer.localize(self.arm.q, self.tau)
+        elif self.localization == "estimate" and ep.detected:
+            est = self.localizer.localize(self.arm.q, ep.tau)
             if est.best is not None:
                 # of the exact ties, the first whose obstacle side is not where the arm has
                 # been without touching anything (nor at the goal)
-                X = free_poses(self._trail_X, self._goal_X)
+                X = free_poses(ep.trail_X, ep.goal_X)
                 b = plausible(est.hypotheses, self.geometry.halfspaces, X)[0]
-                self.last_estimate = est
-                self.last_hypothesis = b
+                ep.last_estimate = est
+                ep.last_hypothesis = b
                 self._set_contact(b.link, b.point_world, b.normal_world,
                                   float(np.linalg.norm(b.force_world)), b.confidence)
         return recontact
 
     def _set_contact(self, link: str, p_W, n_W, force: float, conf: float) -> None:
         try:
-            self.c_body = self.model.body_index(link)
+            body = self.model.body_index(link)
         except ValueError:
-            self.c_body = -1  # e.g. the fixed base: no localizable body
-        self.c_link_name = link
-        self.c_point = np.asarray(p_W, float).copy()
-        self.c_normal = np.asarray(n_W, float).copy()
-        self.c_force = float(force)
-        self.c_conf = float(conf) if np.isfinite(conf) else 0.0
+            body = -1  # e.g. the fixed base: no localizable body
+        self.episode.contact = ContactFields(
+            body=body, link=link, point=np.asarray(p_W, float).copy(),
+            normal=np.asarray(n_W, float).copy(), force=float(force),
+            confidence=float(conf) if np.isfinite(conf) else 0.0,
+        )
 
     def _retreat_speed(self, q: np.ndarray, qd: np.ndarray) -> float:
         """``-n̂ · v_C`` (m/s) of the localized contact point, while the detector fires."""
-        if self.localization == "none" or not self.detected or self.c_body < 0:
+        c = self.episode.contact
+        if self.localization == "none" or not self.episode.detected or c.body < 0:
             return 0.0
         X = forward_kinematics(self.model.chain, q)
-        J = point_jacobian(self.model.chain, X, self._chain_index[self.bodies[self.c_body]],
-                           self.c_point)
-        return float(-self.c_normal @ (J @ qd))
+        J = point_jacobian(self.model.chain, X, self._chain_index[self.bodies[c.body]], c.point)
+        return float(-c.normal @ (J @ qd))
 
     # -- observation and info --------------------------------------------------------------
     def _observe(self) -> np.ndarray:
+        ep, c = self.episode, self.episode.contact
         q, qd = self.arm.state
         onehot = np.zeros(len(self.bodies))
-        if self.c_body >= 0:
-            onehot[self.c_body] = 1.0
-        t_det = self._since_detection()
-        parts = [q, qd, self.tau, [float(self.detected)], self.scenario.q_goal, [t_det], onehot,
-                 self.c_point, self.c_normal, [self.c_force], [self.c_conf]]
-        obs = np.concatenate([np.asarray(p, float).ravel() for p in parts])
-        if not np.all(np.isfinite(obs)):
-            bad = [k for k, s in self.layout.items() if not np.all(np.isfinite(obs[s]))]
-            raise RuntimeError(f"non-finite observation in {bad}: the simulation diverged")
-        return np.clip(obs.astype(np.float32), self._obs_low, self._obs_high)
+        if c.body >= 0:
+            onehot[c.body] = 1.0
+        return self.obs_layout.pack(
+            [q, qd, ep.tau, [float(ep.detected)], ep.scenario.q_goal, [self._since_detection()],
+             onehot, c.point, c.normal, [c.force], [c.confidence]])
 
     def _info(self, terms: dict[str, float]) -> dict[str, Any]:
-        tc = self.true_contact or {}
+        ep = self.episode
+        tc = ep.true_contact or {}
         info = {f"reward_{k}": float(v) for k, v in terms.items()}
         info.update(
-            is_success=bool(self.success),
-            damage=self.damage,
-            in_contact=bool(self.in_contact),
-            detected=bool(self.detected),
-            contact_force=float(self.step_force),
-            peak_force=float(self.peak_force),
-            clearance=float(self.clear),
-            separated=bool(self.separated),
+            is_success=bool(ep.success),
+            damage=ep.damage,
+            in_contact=bool(ep.in_contact),
+            detected=bool(ep.detected),
+            contact_force=float(ep.step_force),
+            peak_force=float(ep.peak_force),
+            clearance=float(ep.clear),
+            separated=bool(ep.separated),
             # -1: not separated yet (no NaN in info: NaN != NaN breaks equality checks)
-            time_to_separation=-1.0 if self.t_separation is None else float(self.t_separation),
+            time_to_separation=-1.0 if ep.t_separation is None else float(ep.t_separation),
             # the impact bounces the link off within a step: clearing by CLEAR_DISTANCE is
             # what tells a retreat from a bounce
-            time_to_clear=-1.0 if self.t_clear is None else float(self.t_clear),
-            recontacts=int(self.recontacts),
+            time_to_clear=-1.0 if ep.t_clear is None else float(ep.t_clear),
+            recontacts=int(ep.recontacts),
             true_link=str(tc.get("link", "")),
             true_point=np.array(tc.get("p_W", np.zeros(3)), float),
-            est_link=self.c_link_name,
-            est_point=self.c_point.copy(),
-            q_start=np.asarray(self.scenario.q_start, float).copy(),
-            target_link=self.scenario.target_link,
-            obstacle=self.scenario.shape_name,
+            est_link=ep.contact.link,
+            est_point=ep.contact.point.copy(),
+            q_start=np.asarray(ep.scenario.q_start, float).copy(),
+            target_link=ep.scenario.target_link,
+            obstacle=ep.scenario.shape_name,
         )
         return info
-
     # -- checks ----------------------------------------------------------------------------
     def _check_action(self, action: Any) -> np.ndarray:
         try:
@@ -649,8 +639,10 @@ class RecoveryEnv(gym.Env):
         if self._renderer is None:
             self._renderer = Renderer(self.sim, self.config.camera, self._init_kwargs["width"],
                                       self._init_kwargs["height"])
-        tc = self.true_contact if self.in_contact else None
-        est = self.c_point if self.c_body >= 0 and self.localization != "none" else None
+        ep = self.episode
+        tc = ep.true_contact if ep is not None and ep.in_contact else None
+        c = ep.contact if ep is not None else ContactFields()
+        est = c.point if c.body >= 0 and self.localization != "none" else None
         self._renderer.mark(est, None if tc is None else tc["p_W"])
         if self.render_mode == "rgb_array":
             return self._renderer.rgb()

@@ -98,8 +98,8 @@ def test_true_contact_side_is_never_in_the_free_trail():
             tc = u.true_contact
             if not tc or not info["in_contact"]:
                 continue
-            X = free_poses(u._trail_X, u._goal_X)
-            assert len(X) == len(u.trail) + 1 > 5
+            X = free_poses(u.episode.trail_X, u.episode.goal_X)
+            assert len(X) == len(u.episode.trail) + 1 > 5
             n = np.asarray(tc["n_W"], float)
             P = np.array([tc["p_W"] + d * n for d in DEPTHS])
             assert not inside_arm(u.geometry.halfspaces, X, P).any()
