@@ -3,17 +3,20 @@ lifetime, pickling and bad input, over every registered id."""
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import touchloc.envs
 from touchloc.envs import ENV_IDS
+from touchloc.envs.sim import Simulator, display_available
 
 CHEAP = "touchloc/PlanarArmRecovery-v0"
 MOTION = {"start": "motion"}
@@ -29,15 +32,53 @@ def test_ids_registered():
         assert gym.spec(env_id).max_episode_steps > 0
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_gymnasium_check_env(env_id):
-    env = gym.make(env_id, localization="oracle")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
+_HEADLESS_CHECK = """
+import json, sys, time, warnings
+import gymnasium as gym
+from gymnasium.utils.env_checker import check_env
+import touchloc.envs
+env_id = sys.argv[1]
+t0 = time.perf_counter()
+try:
+    gym.make(env_id, render_mode="human")
+    human = "no error"
+except RuntimeError as e:
+    human = str(e)
+human_s = time.perf_counter() - t0
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    env = gym.make(env_id)
+    check_env(env.unwrapped)
     env.close()
-    msgs = [str(w.message) for w in caught if "pybullet" not in str(w.filename)]
-    assert not msgs, msgs
+msgs = [str(w.message) for w in caught if "pybullet" not in str(w.filename)]
+print(json.dumps({"human": human, "human_s": human_s, "warnings": msgs}))
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="display detection is Linux's")
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env_with_defaults_headless(env_id):
+    """Without a display, a human-mode env is a clear error at once (PyBullet's GUI connect
+    would exit or hang the process), and gymnasium's check_env with its defaults, render
+    check included, finishes without a warning. In a child process: a failure must not take
+    the test run down with it."""
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", _HEADLESS_CHECK, env_id], env=env,
+                         capture_output=True, text=True, timeout=400)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "DISPLAY" in res["human"] and res["human_s"] < 1.0, res
+    assert not res["warnings"], res["warnings"]
+
+
+def test_gui_without_display_raises_before_connecting(monkeypatch):
+    monkeypatch.setattr(sys, "platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="rgb_array"):
+        Simulator(gui=True)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert display_available()
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
