@@ -133,12 +133,12 @@ class Arm:
         sim.add_body(name, self.id)
         self.name = name
 
-        n_joints = c.getNumJoints(self.id)
-        infos = [c.getJointInfo(self.id, j) for j in range(n_joints)]
-        self.base_name: str = c.getBodyInfo(self.id)[0].decode()
-        self.link_names: list[str] = [info[12].decode() for info in infos]  # by link index
-        self.joints = [j for j, info in enumerate(infos) if info[2] != p.JOINT_FIXED]
-        self.joint_names = [infos[j][1].decode() for j in self.joints]
+        infos = sim.joint_infos(self.id)
+        n_joints = len(infos)
+        self.base_name: str = sim.base_link_name(self.id)
+        self.link_names: list[str] = [info.link_name for info in infos]  # by link index
+        self.joints = [info.index for info in infos if info.type != p.JOINT_FIXED]
+        self.joint_names = [infos[j].name for j in self.joints]
         self.dof = len(self.joints)
         if self.dof == 0:
             sim.remove_body(name)
@@ -149,19 +149,19 @@ class Arm:
                 f"{self.urdf} has {self.dof} movable joints {self.joint_names}, "
                 f"expected {expected_dof}"
             )
-        self.lower = np.array([infos[j][8] for j in self.joints], float)
-        self.upper = np.array([infos[j][9] for j in self.joints], float)
+        self.lower = np.array([infos[j].lower for j in self.joints], float)
+        self.upper = np.array([infos[j].upper for j in self.joints], float)
         self.has_limits = self.lower < self.upper  # PyBullet marks unlimited as lower > upper
-        self.effort_limit = np.array([infos[j][10] for j in self.joints], float)
-        self.velocity_limit = np.array([infos[j][11] for j in self.joints], float)
+        self.effort_limit = np.array([infos[j].max_force for j in self.joints], float)
+        self.velocity_limit = np.array([infos[j].max_velocity for j in self.joints], float)
 
         # Joint axes in their child's URDF link frame: PyBullet reports them in the child's
         # inertial frame, rotated by the inertial orientation.
         self._axis_L = []
         for j in self.joints:
-            R_LI = np.array(c.getMatrixFromQuaternion(c.getDynamicsInfo(self.id, j)[4]))
-            self._axis_L.append(R_LI.reshape(3, 3) @ np.array(infos[j][13], float))
-        self._prismatic = [infos[j][2] == p.JOINT_PRISMATIC for j in self.joints]
+            R_LI = sim.rotation(sim.inertial_frame(self.id, j)[1])
+            self._axis_L.append(R_LI @ np.array(infos[j].axis_I, float))
+        self._prismatic = [infos[j].type == p.JOINT_PRISMATIC for j in self.joints]
         dof_of = {j: i for i, j in enumerate(self.joints)}
         self._chain: list[list[int]] = []  # per link: dof indices of the joints that move it
         for link in range(n_joints):
@@ -169,7 +169,7 @@ class Arm:
             while k >= 0:
                 if k in dof_of:
                     chain.append(dof_of[k])
-                k = infos[k][16]  # parent link index
+                k = infos[k].parent
             self._chain.append(sorted(chain))
 
         for link in range(-1, n_joints):
@@ -225,9 +225,7 @@ class Arm:
         # read once per physics step: the controller and the observer share it
         key = (self.sim.n_steps, self._resets)
         if self._state_key != key:
-            states = self._c.getJointStates(self.id, self.joints)
-            self._q = np.array([s[0] for s in states], float)
-            self._qd = np.array([s[1] for s in states], float)
+            self._q, self._qd = self.sim.joint_states(self.id, self.joints)
             self._state_key = key
         return self._q, self._qd
 
@@ -276,27 +274,15 @@ class Arm:
 
     def link_frames(self) -> tuple[np.ndarray, np.ndarray]:
         """URDF link frames now: ``p_WL`` (n_links, 3) m, ``R_WL`` (n_links, 3, 3)."""
-        n = len(self.link_names)
-        states = self._c.getLinkStates(self.id, list(range(n)), computeForwardKinematics=True)
-        p_WL = np.array([s[4] for s in states], float)
-        R_WL = np.array([self._c.getMatrixFromQuaternion(s[5]) for s in states], float)
-        return p_WL, R_WL.reshape(n, 3, 3)
+        return self.sim.link_frames(self.id, list(range(len(self.link_names))))
 
     def base_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """URDF base-link frame: ``p_WB`` (3,) m, ``R_WB`` (3, 3) (copies)."""
         # the base is fixed (useFixedBase): read once, not on every control step
         if self._base_frame is None:
-            self._base_frame = self._read_base_frame()
+            self._base_frame = self.sim.base_frame(self.id)
         p_WB, R_WB = self._base_frame
         return p_WB.copy(), R_WB.copy()
-
-    def _read_base_frame(self) -> tuple[np.ndarray, np.ndarray]:
-        pos, orn = self._c.getBasePositionAndOrientation(self.id)
-        # getBasePositionAndOrientation reports the base's inertial frame; undo its offset.
-        dyn = self._c.getDynamicsInfo(self.id, -1)
-        inv_pos, inv_orn = self._c.invertTransform(dyn[3], dyn[4])
-        pos, orn = self._c.multiplyTransforms(pos, orn, inv_pos, inv_orn)
-        return np.array(pos), np.array(self._c.getMatrixFromQuaternion(orn)).reshape(3, 3)
 
     # -- model (PyBullet's own rigid-body model of this arm) --------------------------------
     def mass_matrix(self, q: np.ndarray | None = None) -> np.ndarray:

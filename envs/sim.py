@@ -12,6 +12,7 @@ import sys
 from collections.abc import Callable
 from typing import NamedTuple
 
+import numpy as np
 import pybullet as p
 
 TIMESTEP = 1e-3  # s; every estimator and the ground truth assume one fixed step
@@ -37,6 +38,21 @@ class ContactPoint(NamedTuple):
     dir1: tuple[float, float, float]
     friction2: float
     dir2: tuple[float, float, float]
+
+
+class JointInfo(NamedTuple):
+    """One joint of a body (PyBullet's joint index = its child link's index)."""
+
+    index: int
+    name: str
+    type: int  # pybullet.JOINT_REVOLUTE, JOINT_PRISMATIC, JOINT_FIXED, ...
+    lower: float  # position limit; lower > upper means none
+    upper: float
+    max_force: float  # effort limit (N·m or N; 0: none given)
+    max_velocity: float  # rad/s or m/s (0: none given)
+    link_name: str  # its child link
+    axis_I: tuple[float, float, float]  # in the child link's inertial frame
+    parent: int  # parent link index (-1: the base)
 
 
 def display_available() -> bool:
@@ -110,6 +126,54 @@ class Simulator:
         """Every contact point of the last physics step that involves ``body_id`` (as A or as
         B: PyBullet lists a pair once, in either order)."""
         return [ContactPoint._make(cp) for cp in self.client.getContactPoints(bodyA=body_id)]
+
+    # -- reading bodies ---------------------------------------------------------------------
+    def base_link_name(self, body_id: int) -> str:
+        """Name of the base link of ``body_id``."""
+        return self.client.getBodyInfo(body_id)[0].decode()
+
+    def joint_infos(self, body_id: int) -> list[JointInfo]:
+        """Every joint of ``body_id``, by index."""
+        out = []
+        for j in range(self.client.getNumJoints(body_id)):
+            i = self.client.getJointInfo(body_id, j)
+            out.append(JointInfo(index=i[0], name=i[1].decode(), type=i[2], lower=i[8],
+                                 upper=i[9], max_force=i[10], max_velocity=i[11],
+                                 link_name=i[12].decode(), axis_I=i[13], parent=i[16]))
+        return out
+
+    def inertial_frame(self, body_id: int, link: int) -> tuple[tuple, tuple]:
+        """Pose (position (3,) m, quaternion xyzw) of ``link``'s inertial frame in its URDF
+        link frame (-1: the base)."""
+        dyn = self.client.getDynamicsInfo(body_id, link)
+        return dyn[3], dyn[4]
+
+    def rotation(self, quaternion) -> np.ndarray:
+        """(3, 3) rotation matrix of an xyzw ``quaternion``."""
+        return np.array(self.client.getMatrixFromQuaternion(quaternion), float).reshape(3, 3)
+
+    def joint_states(self, body_id: int, joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (len(joints),) of ``joints`` of ``body_id``."""
+        states = self.client.getJointStates(body_id, joints)
+        return (np.array([s[0] for s in states], float),
+                np.array([s[1] for s in states], float))
+
+    def link_frames(self, body_id: int, links: list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """URDF link frames of ``links`` of ``body_id``: ``p_WL`` (k, 3) m, ``R_WL``
+        (k, 3, 3)."""
+        states = self.client.getLinkStates(body_id, links, computeForwardKinematics=True)
+        p_WL = np.array([s[4] for s in states], float)
+        R_WL = np.array([self.client.getMatrixFromQuaternion(s[5]) for s in states], float)
+        return p_WL, R_WL.reshape(len(links), 3, 3)
+
+    def base_frame(self, body_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """URDF base-link frame of ``body_id``: ``p_WB`` (3,) m, ``R_WB`` (3, 3)."""
+        c = self.client
+        pos, orn = c.getBasePositionAndOrientation(body_id)
+        # PyBullet reports the base's inertial frame; undo its offset
+        inv_pos, inv_orn = c.invertTransform(*self.inertial_frame(body_id, -1))
+        pos, orn = c.multiplyTransforms(pos, orn, inv_pos, inv_orn)
+        return np.array(pos), np.array(c.getMatrixFromQuaternion(orn)).reshape(3, 3)
 
     # -- stepping ---------------------------------------------------------------------------
     def add_pre_step(self, fn: Callable[[], None]) -> None:
