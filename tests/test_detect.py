@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from touchloc.localize.detect import detect
+from touchloc.localize.detect import Detector, detect
 
 
 def test_false_alarm_rate_is_calibrated():
@@ -44,3 +45,14 @@ def _point_and_force(model, q):
     p_L = np.array([0.6, 0.06, 0.0])  # on face OA of link 3
     n_L = np.array([-0.1, 1.0, 0.0]) / np.hypot(0.1, 1.0)
     return R @ p_L + t, R @ (-2.0 * n_L)
+
+
+def test_scalar_noise_detector_is_calibrated():
+    """The stream detector the env uses (scalar σ: a division, no solve) against the same
+    chi-square law: false alarms at the rate asked for, and a clear contact detected."""
+    rng = np.random.default_rng(2)
+    d = Detector(7, 0.03, false_alarm_rate=0.02)
+    hits = sum(d.test(rng.normal(size=7) * 0.03)[0] for _ in range(20000))
+    assert 320 < hits < 480
+    detected, s = d.test(np.full(7, 0.3))
+    assert detected and s == pytest.approx(700.0)

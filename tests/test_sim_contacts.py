@@ -7,7 +7,13 @@ import pytest
 from test_sim_support import arm_urdfs, contact_scenario  # noqa: F401  (fixture)
 
 from touchloc.envs.arm import Arm
-from touchloc.envs.contacts import contact_torque, contacts, dynamics_residual
+from touchloc.envs.contacts import (
+    contact_torque,
+    contacts,
+    dynamics_residual,
+    net_force,
+    summary,
+)
 from touchloc.envs.observer import ExactEstimator, MomentumObserver
 from touchloc.envs.scenarios import drive_into
 from touchloc.envs.sim import Simulator
@@ -47,6 +53,13 @@ def _check_one_collision(sim: Simulator, arm: Arm, link: int) -> None:
             assert k < hold_start, "contact lost during the hold"
             continue
         touched |= {p.link for p in pts}
+        # the env's contact force and true contact: the same points, summed and averaged
+        f = net_force(arm)
+        np.testing.assert_allclose(f, np.sum([pt.f_W for pt in pts], axis=0), atol=1e-9)
+        tc = summary(pts)
+        assert tc["force"] == pytest.approx(np.linalg.norm(f), rel=1e-9)
+        assert tc["link"] in {pt.link for pt in pts}
+        assert np.linalg.norm(tc["n_W"]) == pytest.approx(1.0)
         for pt in pts:  # the arm's side: outward normal towards the sphere, force pushing in
             to_centre = obstacle.p_WO - pt.p_WC
             assert pt.normal_W @ to_centre == pytest.approx(np.linalg.norm(to_centre), rel=0.05)
