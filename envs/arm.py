@@ -250,12 +250,12 @@ class Arm:
     @property
     def q(self) -> np.ndarray:
         """Joint positions (n,) rad."""
-        return self.state[0]
+        return self._state()[0].copy()
 
     @property
     def qd(self) -> np.ndarray:
         """Joint velocities (n,) rad/s."""
-        return self.state[1]
+        return self._state()[1].copy()
 
     def link_index(self, link: str | int) -> int:
         """PyBullet link index of a link name (or pass an index through; -1 is the base)."""

@@ -1,13 +1,15 @@
 """Gymnasium recovery environments: a mesh arm hits an unmodeled obstacle and must recover.
 
 Composition in the panda-gym manner: a :class:`~touchloc.envs.sim.Simulator` (one PyBullet
-client per env), an :class:`~touchloc.envs.arm.Arm`, a :class:`~touchloc.envs.task.RecoveryTask`
-that samples the scenario, and :class:`RecoveryEnv` tying them to the Gymnasium API.
+client per env), a :class:`~touchloc.envs.robot.Robot` (the arm, its controller and velocity
+interface), a :class:`~touchloc.envs.sensing.Sensing` (what the arm feels), a
+:class:`~touchloc.envs.task.RecoveryTask` (scenarios, reward, success, damage) and
+:class:`RecoveryEnv`, whose ``step()`` only orchestrates them.
 
 Timing: physics at 1 kHz; one ``step`` is one control period of ``CONTROL_DT`` = 20 ms (50 Hz,
 20 substeps). Sensing: every substep the momentum observer estimates τ_d, a joint-torque
 sensor model (preset ``sensor``, default ``panda``) turns it into τ̂, and the chi-square
-detector tests τ̂ against the sensor's ``noise_std``.
+detector tests τ̂ against the sensor's ``noise_std`` (:mod:`touchloc.envs.sensing`).
 
 Observation (float32, ``n`` joints, ``K`` localizable bodies of the localizer's model; slices
 in ``env.unwrapped.layout``):
@@ -41,7 +43,7 @@ Action: ``Box(-1, 1, (n,))``, joint-velocity targets as a fraction of ``max_spee
 joint, at most half the URDF velocity limit); integrated into a position reference that the
 arm's computed-torque controller tracks every substep. The reference never leads the arm by
 more than ``MAX_LEAD`` rad (a following-error limit, as on real velocity interfaces), so
-pushing into the obstacle builds force quickly but not without bound.
+pushing into the obstacle builds force quickly but not without bound (:mod:`touchloc.envs.robot`).
 
 Episode: ``reset()`` samples a scenario, tares the sensor at the start, then (default
 ``options={"start": "detection"}``) runs the nominal motion until the detector fires: the first
@@ -49,8 +51,12 @@ observation is the moment of detection. ``options={"start": "motion"}`` returns 
 instead and the agent drives from there. Success: out of contact, every joint within
 ``GOAL_TOL`` of the goal, no damage. Terminated on success or damage: contact force (the
 contact impulse over the control step / 20 ms) above the robot's ``force_limit``, or a joint
-at its position limit. Truncated by the registered ``max_episode_steps``.
-Reward terms and weights: :mod:`touchloc.envs.reward`.
+at its position limit (:meth:`~touchloc.envs.task.RecoveryTask.outcome`). Truncated by the
+registered ``max_episode_steps``. Reward terms and weights: :mod:`touchloc.envs.reward`.
+
+Rendering: ``render_mode="human"`` opens a PyBullet window; without a display (Linux: neither
+``DISPLAY`` nor ``WAYLAND_DISPLAY``) it raises ``RuntimeError`` at once, and an env made there
+lists only ``rgb_array`` in its ``metadata``, so env checkers skip the window.
 """
 
 from __future__ import annotations
@@ -456,10 +462,7 @@ class RecoveryEnv(gym.Env):
         self.robot.command(a)
         self._control_period()
         recontact = self._update_contact(was_in_contact)
-        ep.clear = self._clearance()
-        if (ep.t_clear is None and ep.ever_contact and ep.t_first_detect is not None
-                and ep.clear >= CLEAR_DISTANCE):
-            ep.t_clear = self._since_detection()
+        self._update_clearance()
         q, qd = self.arm.state
         out = self.task.outcome(ep.scenario, q, ep.step_force, ep.in_contact, d_goal_before,
                                 clear_before, ep.clear, self._retreat_speed(q, qd), recontact)
@@ -508,6 +511,13 @@ class RecoveryEnv(gym.Env):
         f = net_force(self.arm)
         if f is not None:
             ep.impulse += f * self.sim.timestep
+
+    def _update_clearance(self) -> None:
+        ep = self.episode
+        ep.clear = self._clearance()
+        if (ep.t_clear is None and ep.ever_contact and ep.t_first_detect is not None
+                and ep.clear >= CLEAR_DISTANCE):
+            ep.t_clear = self._since_detection()
 
     def _clearance(self) -> float:
         p_WL, R_WL = self.arm.link_frames()

@@ -8,7 +8,7 @@ into the reading τ̂ (noise, bias, lag, quantization, tare), and the chi-square
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -17,8 +17,7 @@ from touchloc.envs.observer import MomentumObserver, SensorSpec, TorqueSensor
 from touchloc.localize.detect import Detector
 
 
-@dataclass(frozen=True)
-class Reading:
+class Reading(NamedTuple):
     """One substep's sensing: ``tau`` (n,) N·m, the sensed disturbance torque τ̂;
     ``statistic`` its whitened squared norm; ``detected`` whether it exceeds the threshold."""
 
@@ -65,4 +64,4 @@ class Sensing:
         """The reading of the physics substep just taken."""
         tau = self.sensor.read(self.observer.update())
         detected, s = self.detector.test(tau)
-        return Reading(tau, s, bool(detected))
+        return Reading(tau, s, detected)
