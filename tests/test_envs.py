@@ -139,8 +139,8 @@ def test_render_rgb_array(env_id):
 
 
 def test_render_human():
-    if not os.environ.get("DISPLAY"):
-        pytest.skip("human mode opens a PyBullet GUI window: no DISPLAY on this machine")
+    if not display_available():
+        pytest.skip("human mode opens a PyBullet GUI window: no display on this machine")
     env = gym.make(CHEAP, render_mode="human")
     env.reset(seed=0)
     env.step(np.zeros(env.action_space.shape))
