@@ -192,6 +192,7 @@ class Arm:
         self._ramp_n0: int | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int] | None = None
+        self._zeros = [0.0] * self.dof  # zero accelerations for the bias torque
         self._emax = np.where(self.effort_limit > 0, self.effort_limit, np.inf)
         self._vmax = np.where(self.velocity_limit > 0, self.velocity_limit, np.inf)
         self._q_lo = np.where(self.has_limits, self.lower + _LIMIT_MARGIN, -np.inf)
@@ -241,7 +242,7 @@ class Arm:
             ql = q.tolist()
             self._M = np.array(self._c.calculateMassMatrix(self.id, ql), float)
             self._h = np.array(
-                self._c.calculateInverseDynamics(self.id, ql, qd.tolist(), [0.0] * self.dof),
+                self._c.calculateInverseDynamics(self.id, ql, qd.tolist(), self._zeros),
                 float,
             )
             self._dyn_key = key

@@ -166,6 +166,8 @@ class TorqueSensor:
         self.spec = sensor_spec(preset)
         self.dof = int(dof)
         self.dt = float(dt)
+        # the lag's per-step gain, once: read() runs every physics step
+        self._lag_gain = 1.0 - np.exp(-self.dt / self.spec.lag) if self.spec.lag > 0.0 else 0.0
         self.rng = np.random.default_rng(rng)
         self.reset()
 
@@ -196,7 +198,7 @@ class TorqueSensor:
         if self._lagged is None or s.lag <= 0.0:
             self._lagged = x.copy()
         else:
-            self._lagged += (1.0 - np.exp(-self.dt / s.lag)) * (x - self._lagged)
+            self._lagged += self._lag_gain * (x - self._lagged)
         raw = self._lagged + self.rng.normal(0.0, s.noise_rms, self.dof)
         if s.quantum > 0.0:
             raw = np.round(raw / s.quantum) * s.quantum

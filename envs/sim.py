@@ -125,7 +125,8 @@ class Simulator:
     def contact_points(self, body_id: int) -> list[ContactPoint]:
         """Every contact point of the last physics step that involves ``body_id`` (as A or as
         B: PyBullet lists a pair once, in either order)."""
-        return [ContactPoint._make(cp) for cp in self.client.getContactPoints(bodyA=body_id)]
+        cps = self.client.getContactPoints(bodyA=body_id)
+        return [ContactPoint._make(cp) for cp in cps] if cps else []
 
     # -- reading bodies ---------------------------------------------------------------------
     def base_link_name(self, body_id: int) -> str:

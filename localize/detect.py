@@ -75,7 +75,11 @@ class Detector:
 
     def test(self, tau: np.ndarray) -> tuple[bool, float]:
         """``(detected, statistic)`` of ``tau`` (n,) N·m."""
-        s = self.statistic(tau)
+        if self._sigma is None:
+            s = statistic(tau, self.L)
+        else:  # the env's case, every substep: no solve, one call
+            w = tau / self._sigma
+            s = float(w @ w)
         return s > self.threshold, s
 
 
