@@ -79,8 +79,8 @@ def run_demo(env_id: str = "touchloc/PandaRecovery-v0", seed: int = 3,
         est = u.last_estimate
         tc = dict(u.true_contact or {})
         h = u.last_hypothesis  # the estimate's hypothesis the observation shows
-        t_det = (u.sim.n_steps - u._n_motion) * u.sim.timestep
-        statistic, threshold = float(u.statistic), float(u._threshold)
+        t_det = (u.sim.n_steps - u.episode.n_motion) * u.sim.timestep
+        statistic, threshold = float(u.episode.statistic), float(u.sensing.threshold)
         estimate = None
         if est is not None and h is not None:
             estimate = {
@@ -98,7 +98,7 @@ def run_demo(env_id: str = "touchloc/PandaRecovery-v0", seed: int = 3,
             name = "retreat_localized"
         agent.reset(info)
         done, steps, ret = False, 0, 0.0
-        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.clear],
+        trace = {"t": [0.0], "clearance": [0.0 if u.in_contact else u.episode.clear],
                  "force": [tc.get("force", 0.0)],
                  "goal": [float(np.linalg.norm(u.arm.q - sc.q_goal))]}
         while not done:
@@ -175,7 +175,7 @@ def _snapshots(env, est, h, tc: dict) -> dict:
     if h is not None:
         tau_fit = u.model.torque(u.arm.q, h.link, h.point_world, h.force_world)
     return {"scene": scene, "zoom": zoom, "scene_pts": scene_pts, "zoom_pts": zoom_pts,
-            "tau": u.tau.copy(), "tau_fit": tau_fit, "p_est": p_est, "p_true": p_true,
+            "tau": u.episode.tau.copy(), "tau_fit": tau_fit, "p_est": p_est, "p_true": p_true,
             "est_link": None if h is None else h.link, "n_region": n_region}
 
 
