@@ -192,7 +192,7 @@ def make_contacts(robot: str) -> list[dict[str, Any]]:
 
 
 def _answer(est) -> dict[str, Any]:
-    b = est.best
+    b = est.best if est.localized else None
     ans: dict[str, Any] = {"detected": bool(est.detected), "statistic": est.statistic,
                            "region_count": int(est.region.count),
                            "region_possible": int(est.region.possible),
