@@ -1,5 +1,6 @@
 """The README's Python snippets run as written: every ```python block, in order, in one
-namespace (a reader pastes them into one session), from an empty directory.
+namespace (a reader pastes them into one session), from a scratch directory that holds the
+repository's ``examples/`` (the README speaks from the repository root).
 
 A block preceded by the line ``<!-- readme-test: skip -->`` is not run (for snippets that need
 a display, a GPU or minutes).
@@ -52,5 +53,10 @@ def test_readme_has_python_blocks():
 
 @pytest.mark.parametrize(("line", "code"), [_param(*b) for b in blocks()])
 def test_readme_block_runs(line, code, tmp_path_factory, monkeypatch):
-    monkeypatch.chdir(tmp_path_factory.getbasetemp())  # files a snippet writes land there
+    # files a snippet writes land in a scratch folder that, like the repository root the README
+    # speaks from, holds examples/
+    root = tmp_path_factory.getbasetemp()
+    if not (root / "examples").exists():
+        (root / "examples").symlink_to(README.parent / "examples", target_is_directory=True)
+    monkeypatch.chdir(root)
     exec(compile(code, f"README.md:{line}", "exec"), NAMESPACE)  # noqa: S102
