@@ -1,6 +1,6 @@
 """Contact localization from joint torques: models, hypothesis solver, detection.
 
-Public interface (DESIGN §5)::
+Public interface (docs/DESIGN.md §5)::
 
     model = RobotModel.from_urdf(path, surface="collision")
     loc = Localizer(model, friction=0.5, noise_std=0.05)

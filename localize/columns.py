@@ -3,7 +3,7 @@
 A :class:`Problem` bundles what every compiled fit reads: the bodies' reduced maps at q
 (:func:`bodymaps.reduce_bodies`) and the searched faces (:class:`index.SearchIndex`). A face's
 relaxed fit spreads forces over its three corners, a node's over its bounding box's corners
-(DESIGN §3); the columns of both are stored as rows for the NNLS kernel (:mod:`nnls`),
+(docs/DESIGN.md §3.6); the columns of both are stored as rows for the NNLS kernel (:mod:`nnls`),
 padded to 6 rows.
 """
 

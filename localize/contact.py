@@ -1,7 +1,7 @@
 """Contact models: generator wrenches per surface triangle, in the link (body) frame.
 
 Every admissible contact wrench of a feature is a non-negative combination of its generators
-(paper §2, Table 2; DESIGN §3), so a hypothesis fit is an NNLS problem. Generators are
+(paper §2, Table 2; docs/DESIGN.md §3.2), so a hypothesis fit is an NNLS problem. Generators are
 configuration independent: computed once per mesh, then mapped per query through the link's
 wrench-to-torque matrix. A wrench is ``(f, m)``: force (N) and moment about the frame origin
 (N·m); the force is the environment pushing on the link.

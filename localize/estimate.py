@@ -245,7 +245,7 @@ class Estimate:
 
 
 def observability(rank: int) -> str:
-    # a link moved by k joints gives k equations for 5 unknowns (DESIGN §3)
+    # a link moved by k joints gives k equations for 5 unknowns (docs/DESIGN.md §3.13)
     return "unique" if rank >= 6 else ("finite" if rank == 5 else "family")
 
 

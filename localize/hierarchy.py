@@ -3,7 +3,7 @@
 Each node covers a contiguous range of faces (in the tree's face order ``perm``) and carries
 the generators of a cone containing every wrench a single contact on any of its faces can
 produce: the 8 corners of a box around its vertices (principal axes of the cluster) times the
-edges of one polyhedral cone containing every face's linearized friction cone (DESIGN §3).
+edges of one polyhedral cone containing every face's linearized friction cone (docs/DESIGN.md §3.6).
 The NNLS residual of a node is then a certified lower bound of the residual of every face
 below it. Nodes split by normals (2-means) while the normals spread more than
 ``split_angle``, else by position at the median along the principal axis: position-only

@@ -1,4 +1,4 @@
-"""Surface hygiene: find faces buried inside another part of the same body (DESIGN §3).
+"""Surface hygiene: find faces buried inside another part of the same body (docs/DESIGN.md §3.11).
 
 Visual meshes are often several overlapping shells (Panda link6: ~23 % of its area lies
 inside another shell). A buried face can never be touched, yet a force line through the body

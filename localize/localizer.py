@@ -1,6 +1,6 @@
 """The Localizer: detect a contact from τ and name where it is, with its uncertainty.
 
-Strategies (DESIGN §3, §5):
+Strategies (docs/DESIGN.md §3.7, §3.14, §5):
 
 - ``hierarchical`` (default): certified best-first branch and bound over per-body face
   hierarchies (:mod:`hierarchy`, :func:`bnb.branch_and_bound`). Faces leave the search in
@@ -53,7 +53,7 @@ DEFAULT_SELECT = "residual"
 # exact ties weighed by the first-entry rule (both strategies): beyond this many faces on one
 # line of action the rule only costs time (families on links with few joints)
 MAX_TIES = 64
-# bodies of lower rank have families of exact fits (DESIGN §3, observability): their ties lie
+# bodies of lower rank have families of exact fits (docs/DESIGN.md §3.13): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
 
@@ -521,7 +521,7 @@ class Localizer:
     def _first_entry(hyps: list[Hypothesis], n_tie: int) -> list[Hypothesis]:
         if n_tie > 1:
             # exact ties: the same wrench explained by faces further along its line of
-            # action; the contact is where the line enters the surface first (DESIGN §3)
+            # action; the contact is where the line enters the surface first (docs/DESIGN.md §3.8)
             ties = hyps[:n_tie]
             f_dir = ties[0].force_world / max(np.linalg.norm(ties[0].force_world), 1e-300)
             s = np.array([h.point_world @ f_dir for h in ties])

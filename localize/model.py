@@ -1,7 +1,7 @@
 """RobotModel: a kinematic chain plus the surfaces a contact can touch.
 
 Links joined by fixed joints feel the same joints, so they are searched as one rigid *body*
-(DESIGN §3, surface hygiene) whose frame is the frame of its first link; each face remembers
+(docs/DESIGN.md §3.11) whose frame is the frame of its first link; each face remembers
 the sub-link it came from. Bodies fixed to the world feel no joint and are left out.
 """
 

@@ -790,7 +790,7 @@ def generate_panda(out: Path) -> list[Path]:
                 mesh.set("filename", f"{tag}/{stem}.obj")
     for joint in robot.iter("joint"):
         if joint.get("name") in ("panda_finger_joint1", "panda_finger_joint2"):
-            # fixed fingers: PyBullet then has exactly the 7 arm DoF (DESIGN §4)
+            # fixed fingers: PyBullet then has exactly the 7 arm DoF (docs/DESIGN.md §4.6)
             joint.set("type", "fixed")
             for tag in ("axis", "limit", "mimic"):
                 for el in joint.findall(tag):

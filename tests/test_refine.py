@@ -155,7 +155,7 @@ def test_panda_refined_answers_agree_with_brute_force(panda_visual):
         eb = B.localize(c["q"], tau, force=True)
         assert abs(eh.best.residual - eb.best.residual) <= 1e-9 * max(1.0, eb.best.residual)
         # the same face where the answer is identifiable (bodies of lower rank fit families
-        # of faces exactly: compare residuals there, DESIGN §3)
+        # of faces exactly: compare residuals there, docs/DESIGN.md §3.13)
         if H._rank[H._body_names.index(eh.best.body)] >= 5:
             assert (eh.best.body, eh.best.face) == (eb.best.body, eb.best.face)
         assert eh.best.residual >= eh.optimum.residual - 1e-12

@@ -80,7 +80,7 @@ def test_link_option_and_bad_input(panda):
 def test_localizer_recovers_noise_free_contacts(panda):
     """Links moved by 6+ joints: the contact point itself (to a few mm: coplanar faces).
     Every link: an exact fit, and the true face inside the region (fewer joints leave a family
-    of exact fits along the link, DESIGN §3)."""
+    of exact fits along the link, docs/DESIGN.md §3.13)."""
     loc = Localizer(panda)
     rng = np.random.default_rng(6)
     for link in ("panda_link6", "panda_link7", "panda_hand"):
