@@ -2,8 +2,8 @@
 
 Best-first on the certified lower bound of each tree node (its NNLS residual over the node's
 bounding cone, docs/DESIGN.md §3.6). Faces enter the heap keyed by their exact residual, so
-they leave it in exact residual order: the first face popped is the brute-force optimum and the first k
-are the k best (the exact phase). The region is described afterwards at a spatial
+they leave it in exact residual order: the first face popped is the brute-force optimum and
+the first k are the k best (the exact phase). The region is described afterwards at a spatial
 resolution: nodes under the threshold that are small enough become one region cell each
 instead of being refined to their faces. :func:`assemble` then gathers what the localizer
 reports (frontier, per-link mass bounds, cell points) in one pass.
