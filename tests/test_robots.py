@@ -92,7 +92,11 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("key, value, named, words", BAD, ids=[f"{b[0]}={b[1]!r}" for b in BAD])
+# ids the same in every process (xdist workers compare them): no object() addresses
+_IDS = [f"{b[0]}=<deleted>" if b[1] is _DELETE else f"{b[0]}={b[1]!r}" for b in BAD]
+
+
+@pytest.mark.parametrize("key, value, named, words", BAD, ids=_IDS)
 def test_invalid_entry_is_one_clear_error(tmp_path, key, value, named, words):
     path = _write(tmp_path, _set(_curved(tmp_path), key, value))
     with pytest.raises(RobotSpecError) as e:
