@@ -36,8 +36,6 @@ TOOLS = {"touchloc.meshes.generate": 5}  # a tool: importable from this rank up 
 CORE = ("touchloc.meshes", "touchloc.localize", "touchloc.envs")
 HEAVY = ("torch", "stable_baselines3", "ray")
 LOCALIZE_FORBIDDEN = ("pybullet", "pybullet_data", "gymnasium")
-# cycles that another branch removes; each is an expected failure until it is merged
-KNOWN_CYCLES: dict[frozenset, str] = {}
 
 
 def _package_dir(name: str) -> Path:
@@ -176,15 +174,7 @@ def test_no_import_goes_up(import_graph):
 
 
 def test_no_import_cycle(import_graph):
-    unknown = [sorted(c) for c in cycles(import_graph) if c not in KNOWN_CYCLES]
-    assert unknown == []
-
-
-@pytest.mark.parametrize("cycle", list(KNOWN_CYCLES), ids=lambda c: "-".join(sorted(c)))
-def test_known_cycle_is_gone(import_graph, cycle):
-    if cycle in cycles(import_graph):
-        pytest.xfail(KNOWN_CYCLES[cycle])
-    # once the cycle is gone, this passes: remove the entry from KNOWN_CYCLES
+    assert [sorted(c) for c in cycles(import_graph)] == []
 
 
 def test_the_checker_sees_a_planted_violation_and_cycle(import_graph):
