@@ -75,6 +75,15 @@ def actions(n: int, seed: int) -> np.ndarray:
     return rng.uniform(-ACTION_SCALE, ACTION_SCALE, (ROLLOUT_STEPS, n)).astype(np.float32)
 
 
+def _step(env: gym.Env, a: np.ndarray, rec: dict[str, Any]):
+    """One ``env.step(a)``, its results appended to ``rec``'s lists."""
+    obs, r, term, trunc, info = env.step(a)
+    for key, value in (("obs", obs), ("reward", r), ("terminated", term),
+                       ("truncated", trunc), ("info", info)):
+        rec[key].append(value)
+    return obs, term, trunc, info
+
+
 def rollout(env_id: str, localization: str) -> dict[str, Any]:
     """Per seed: reset, then the fixed actions until ROLLOUT_STEPS or the episode ends."""
     env = gym.make(env_id, localization=localization)
@@ -86,13 +95,8 @@ def rollout(env_id: str, localization: str) -> dict[str, Any]:
                                    "obs": [], "reward": [], "terminated": [],
                                    "truncated": [], "info": []}
             for a in actions(env.action_space.shape[0], seed):
-                obs, r, term, trunc, info = env.step(a)
                 rec["actions"].append(a)
-                rec["obs"].append(obs)
-                rec["reward"].append(r)
-                rec["terminated"].append(term)
-                rec["truncated"].append(trunc)
-                rec["info"].append(info)
+                obs, term, trunc, info = _step(env, a, rec)
                 if term or trunc:
                     break
             out["seeds"][str(seed)] = rec
@@ -114,12 +118,7 @@ def push_rollout(env_id: str) -> dict[str, Any]:
                                    "truncated": [], "info": []}
             for _ in range(PUSH_STEPS):
                 a = np.sign(obs[layout["goal"]] - obs[layout["q"]]).astype(np.float32)
-                obs, r, term, trunc, info = env.step(a)
-                rec["obs"].append(obs)
-                rec["reward"].append(r)
-                rec["terminated"].append(term)
-                rec["truncated"].append(trunc)
-                rec["info"].append(info)
+                obs, term, trunc, info = _step(env, a, rec)
                 if term or trunc:
                     break
             rec["outcome"] = _outcome(info, term)
