@@ -115,7 +115,8 @@ class Region:
     search's region budget ran out): brute force's count lies in [count, count + possible].
     ``unresolved`` maps body name → face ids (k,) in the region but not listed (certified
     past the cap, or possible). ``truncated``: the listing stopped at the cap or budget.
-    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too.
+    :meth:`contains` and :meth:`contains_face` answer for the unlisted part too; ``listed``
+    holds the listed faces' shapes for :meth:`contains` (a face's entry is one point of it).
     """
 
     points: np.ndarray
@@ -128,6 +129,7 @@ class Region:
     unresolved: Mapping[str, np.ndarray] = field(default_factory=dict)
     sizes: np.ndarray | None = None
     possible: int = 0
+    listed: _Unlisted | None = None
 
     def __len__(self) -> int:
         """Entries listed: the rows of ``np.asarray(region)`` (``count`` counts faces)."""
@@ -157,13 +159,15 @@ class Region:
                 "truncated": self.truncated}
 
     def contains(self, link: str, p_W: np.ndarray, tol: float = 0.0) -> bool:
-        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, or of a
-        part of the region not listed (a cluster's box, an unlisted face)?"""
+        """Is world point ``p_W`` on ``link`` within ``tol`` m of a region point, of a listed
+        face, or of a part of the region not listed (a cluster's box, an unlisted face)?"""
         sel = [i for i, lk in enumerate(self.links) if lk == link]
         if sel:
             d = np.linalg.norm(self.points[sel] - np.asarray(p_W), axis=1)
             if d.min() <= tol:
                 return True
+        if self.listed is not None and self.listed.near(link, p_W, tol):
+            return True
         u = self.unresolved
         return bool(isinstance(u, _Unlisted) and u.near(link, p_W, tol))
 

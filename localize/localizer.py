@@ -496,7 +496,8 @@ class Localizer:
                       faces=ix.face_id[allg], count=int(count), truncated=bool(truncated),
                       threshold=self.region_threshold,
                       bodies=[names[b] for b in ix.face_body[allg]], unresolved=unresolved,
-                      sizes=sizes, possible=int(possible))
+                      sizes=sizes, possible=int(possible),
+                      listed=_Unlisted(ix, faces, np.zeros(0, dtype=np.int64), self._X))
 
     def _empty_region(self) -> Region:
         return Region(np.zeros((0, 3)), [], np.zeros(0, dtype=np.int64), 0, False,
