@@ -13,6 +13,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from touchloc.localize.contact import ContactModel, cone_directions
+from touchloc.localize.hierarchy import VERSION as TREE_VERSION
 from touchloc.localize.hierarchy import cached_tree
 from touchloc.localize.hygiene import cached_buried
 from touchloc.localize.model import RobotModel
@@ -56,13 +57,15 @@ class SearchIndex:
 
 
 def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
-                leaf_size: int = 4, use_cache: bool = True, trees: bool = True) -> SearchIndex:
-    """Concatenate every body's searchable faces (buried ones dropped) and their trees."""
+                leaf_size: int = 4, use_cache: bool = True, trees: bool = True,
+                tree_version: int = TREE_VERSION) -> SearchIndex:
+    """Concatenate every body's searchable faces (buried ones dropped) and their trees (of
+    ``tree_version``, :data:`hierarchy.TREE_VERSIONS`)."""
     parts = []
     dropped = {}
     n_off = 0
     f_off = 0
-    # a cold build (no cached trees) takes tens of seconds on a large mesh: show it
+    # a cold build (no cached trees) takes seconds on a large mesh (minutes for version 3)
     bar = tqdm(model.bodies, desc=f"touchloc: indexing {Path(model.source).name or 'model'}",
                unit="body", delay=1.0, leave=False, disable=None)
     for k, body in enumerate(bar):
@@ -77,7 +80,7 @@ def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
             continue
         if trees:
             tree = cached_tree(T[keep], N[keep], contact, leaf_size=leaf_size,
-                               use_cache=use_cache)
+                               use_cache=use_cache, version=tree_version)
             perm = keep[tree.perm]
         else:
             tree, perm = None, keep

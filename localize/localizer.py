@@ -40,6 +40,8 @@ from touchloc.localize.columns import Problem
 from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
 from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
+from touchloc.localize.hierarchy import TREE_VERSIONS
+from touchloc.localize.hierarchy import VERSION as TREE_VERSION
 from touchloc.localize.index import build_index
 from touchloc.localize.model import RobotModel, load_model
 from touchloc.localize.particle import ParticleFilter
@@ -85,6 +87,11 @@ class Localizer:
     :param leaf_size: faces per tree leaf.
     :param use_cache: keep trees and hygiene masks on disk (``$TOUCHLOC_CACHE`` or
         ``~/.cache/touchloc``); a cold build shows a progress bar on a terminal.
+    :param tree_version: the face trees' version (:data:`hierarchy.TREE_VERSIONS`): 4, the
+        default, builds in about a second per 100k faces; 3 is the tree the recovery envs
+        were released with (the same certified answers, but the order of the search, and so
+        the region, the evidence and the choice within a family of exact fits, follow the
+        tree).
     :param heap_budget: capacity of the search's heap and face pool (a run that fills them
         falls back to brute force, ``est.stats["fallback"]``).
     :param particle: keyword options of :class:`particle.ParticleFilter`.
@@ -116,6 +123,7 @@ class Localizer:
         hygiene: bool = True,
         leaf_size: int = 4,
         use_cache: bool = True,
+        tree_version: int = TREE_VERSION,
         heap_budget: int = 400_000,
         particle: dict | None = None,
         refine: bool = True,
@@ -132,6 +140,8 @@ class Localizer:
             raise ValueError("n_hypotheses and max_region must be >= 1")
         if not (np.isfinite(friction) and friction >= 0):
             raise ValueError(f"friction must be finite and >= 0, got {friction}")
+        if tree_version not in TREE_VERSIONS:
+            raise ValueError(f"tree_version must be one of {TREE_VERSIONS}, got {tree_version!r}")
         if not (region_resolution >= 0 and region_budget >= 0 and family_budget >= 0):
             raise ValueError("region_resolution, region_budget and family_budget must be >= 0")
         kind = contact or ("frictionless" if friction == 0 else "friction")
@@ -161,7 +171,8 @@ class Localizer:
         self.detect_threshold = threshold(n, false_alarm_rate)
         self.region_threshold = float(chi2.ppf(confidence, n))
         self.index = build_index(model, self.contact, hygiene=hygiene, leaf_size=leaf_size,
-                                 use_cache=use_cache, trees=strategy == "hierarchical")
+                                 use_cache=use_cache, trees=strategy == "hierarchical",
+                                 tree_version=tree_version)
         ix = self.index
         self._chain = model.chain.arrays()
         self._roots = np.array([model.bodies[k].root for k in ix.bodies], dtype=np.int64)

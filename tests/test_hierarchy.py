@@ -5,11 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from scipy.optimize import nnls
 
 from touchloc.localize.columns import Problem
-from touchloc.localize.contact import ContactModel
+from touchloc.localize.contact import ContactModel, cone_directions
 from touchloc.localize.facefit import brute_force, node_bound
-from touchloc.localize.hierarchy import NODE_DIRS, build_tree, cached_tree, surface_hash
+from touchloc.localize.hierarchy import (
+    NODE_DIRS,
+    TREE_VERSIONS,
+    build_tree,
+    build_tree_v3,
+    cached_tree,
+    surface_hash,
+)
 from touchloc.localize.hygiene import buried_faces
 
 
@@ -66,6 +74,45 @@ def test_cache_roundtrip(tmp_path, monkeypatch):
     np.testing.assert_array_equal(a.perm, b.perm)
     np.testing.assert_array_equal(a.corners, b.corners)
     assert surface_hash(T) != surface_hash(T * 1.001)
+
+
+@pytest.mark.parametrize("build", [build_tree, build_tree_v3], ids=["v4", "v3"])
+def test_tree_partitions_and_contains_its_faces(build):
+    """Both tree versions: children split their parent's face range, leaves are small, every
+    node's box holds its faces' vertices and its cone every edge of their friction cones
+    (a non-negative combination of the node's edges, checked by an independent NNLS)."""
+    T, N = _sphereish(4)
+    cm = ContactModel(kind="friction", mu=0.5)
+    tree = build(T, N, cm, leaf_size=4)
+    assert sorted(tree.perm) == list(range(len(T)))
+    dirs_f = cone_directions(N, cm)
+    for nd in range(tree.n_nodes):
+        s, e = tree.start[nd], tree.end[nd]
+        a, b = tree.child[nd]
+        if a < 0:
+            assert 1 <= e - s <= 4
+        else:
+            assert (tree.start[a], tree.end[a], tree.start[b], tree.end[b]) == \
+                (s, tree.end[a], tree.end[a], e)
+            assert tree.depth[a] == tree.depth[b] == tree.depth[nd] + 1
+        faces = tree.faces(nd)
+        C = tree.corners[nd]
+        E = np.stack([C[4] - C[0], C[2] - C[0], C[1] - C[0]])
+        u = (T[faces].reshape(-1, 3) - C[0]) @ E.T / (E * E).sum(axis=1)
+        assert (u >= -1e-9).all() and (u <= 1 + 1e-9).all()
+        G = tree.dirs[nd, :tree.ndir[nd]].T
+        for d in dirs_f[faces].reshape(-1, 3)[:: max(1, 8 * len(faces) // 64)]:
+            assert nnls(G, d / np.linalg.norm(d))[1] < 1e-9
+
+
+def test_tree_versions_cached_apart(tmp_path, monkeypatch):
+    monkeypatch.setenv("TOUCHLOC_CACHE", str(tmp_path))
+    T, N = _sphereish(2)
+    for v in TREE_VERSIONS:
+        cached_tree(T, N, ContactModel(), version=v)
+    assert len(list(tmp_path.glob("tree-*.npz"))) == len(TREE_VERSIONS)
+    with pytest.raises(ValueError, match="tree version"):
+        cached_tree(T, N, ContactModel(), version=2)
 
 
 def test_normals_split_narrow_cones():
