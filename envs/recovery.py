@@ -334,8 +334,6 @@ class RecoveryEnv(gym.Env):
         self.model = robot_model(self.arm.urdf, surface, in_plane=lz.in_plane, edges=lz.edges)
         self.localizer = (make_localizer(self.arm.urdf, self._localizer_kw)
                           if localization == "estimate" else None)
-        if self.localizer is not None:
-            self._warm_up()
         chain = self.model.chain
         if tuple(chain.joint_names) != tuple(self.arm.joint_names):
             raise RuntimeError(
@@ -382,21 +380,6 @@ class RecoveryEnv(gym.Env):
         self.obstacle = None  # the obstacle's body in the simulator
         self.episode: Episode | None = None
         self._ready = False
-
-    def _warm_up(self) -> None:
-        """Throwaway queries that load the compiled search and refinement now, not at the
-        first contact (~60 ms once per process): a pushed face of the last body, at rest."""
-        n = self.model.n_joints
-        q = np.zeros(n)
-        body = self.model.bodies[-1]
-        XS = forward_kinematics(self.model.chain, q)
-        X = XS[body.root]
-        p_W = X[:3, :3] @ body.triangles[0].mean(axis=0) + X[:3, 3]
-        J = point_jacobian(self.model.chain, XS, body.root, p_W)
-        tau = J.T @ (-20.0 * (X[:3, :3] @ body.normals[0]))
-        for t in (np.ones(n), tau):
-            self.localizer.localize(q, t, force=True)
-        self.localizer.reset()
 
     # -- what the current episode shows ----------------------------------------------------
     @property

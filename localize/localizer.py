@@ -92,6 +92,9 @@ class Localizer:
         were released with (the same certified answers, but the order of the search, and so
         the region, the evidence and the choice within a family of exact fits, follow the
         tree).
+    :param warm_up: load the compiled kernels at construction (:meth:`warm_up`), so that the
+        first :meth:`localize` runs at full speed; the hierarchical search only (the others
+        load theirs at their first query).
     :param heap_budget: capacity of the search's heap and face pool (a run that fills them
         falls back to brute force, ``est.stats["fallback"]``).
     :param particle: keyword options of :class:`particle.ParticleFilter`.
@@ -129,6 +132,7 @@ class Localizer:
         refine: bool = True,
         refine_iters: int = 6,
         refine_tol: float = 1e-6,
+        warm_up: bool = True,
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
@@ -218,6 +222,8 @@ class Localizer:
         self.particle_filter = None
         if strategy == "particle":
             self.particle_filter = ParticleFilter(self, **(particle or {}))
+        if warm_up and strategy == "hierarchical":
+            self.warm_up()
 
     # ---- per-query preparation -------------------------------------------------------------
 
@@ -269,7 +275,8 @@ class Localizer:
     def warm_up(self) -> None:
         """Load the compiled kernels now instead of at the first :meth:`localize` (numba's
         start-up in a fresh process, ~0.3–1 s: its caches, ``__pycache__`` beside the
-        modules, hold the machine code, not the loaded state). Two throwaway queries (a
+        modules, hold the machine code, not the loaded state; the constructor calls it for
+        the hierarchical search). Two throwaway queries (a
         push on one face of the last body, and a τ no single contact explains); the particle
         filter is reset afterwards."""
         n = self.model.n_joints
