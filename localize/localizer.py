@@ -288,6 +288,10 @@ class Localizer:
         tau = A[k] @ np.concatenate([f_B, np.cross(body.triangles[0].mean(axis=0), f_B)])
         for t in (np.ones(n), tau):
             self.localize(q, t, force=True)
+        # the refinement runs only on some answers: load it too
+        g = np.zeros(1, dtype=np.int64)
+        r2, beta = self.solve_faces(g)
+        self.refine_faces(g, r2, beta)
         self.reset()
 
     def update(self, q: np.ndarray, tau: np.ndarray) -> Estimate:
