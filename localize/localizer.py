@@ -58,6 +58,10 @@ MAX_TIES = 64
 # bodies of lower rank have families of exact fits (docs/DESIGN.md §3.13): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
+#: with tree version 4, a model of at most this many faces is searched face by face by the
+#: hierarchical strategy too: its trees cost more than they prune (the planar arm's 24 faces,
+#: 0.76 ms against brute force's 0.68 ms, same run); the answer is the same certified one
+FLAT_FACES = 256
 
 
 class Localizer:
@@ -174,9 +178,12 @@ class Localizer:
         self.max_region = int(max_region)
         self.detect_threshold = threshold(n, false_alarm_rate)
         self.region_threshold = float(chi2.ppf(confidence, n))
+        #: the hierarchical strategy searches this model face by face (:data:`FLAT_FACES`)
+        self.flat = (strategy == "hierarchical" and tree_version >= 4
+                     and model.n_faces <= FLAT_FACES)
+        searched = strategy == "hierarchical" and not self.flat
         self.index = build_index(model, self.contact, hygiene=hygiene, leaf_size=leaf_size,
-                                 use_cache=use_cache, trees=strategy == "hierarchical",
-                                 tree_version=tree_version)
+                                 use_cache=use_cache, trees=searched, tree_version=tree_version)
         ix = self.index
         self._chain = model.chain.arrays()
         self._roots = np.array([model.bodies[k].root for k in ix.bodies], dtype=np.int64)
@@ -202,7 +209,7 @@ class Localizer:
         self._problem = Problem(self._Mr, self._t, self._perp2, self._rank, self._X,
                                 ix.face_body, ix.tri, ix.nrm, ix.dirs, ix.area, self._face_link,
                                 float(self.kappa))
-        if strategy == "hierarchical":
+        if searched:
             H = int(heap_budget)
             self._node_link = self._face_link[ix.node_rep]
             self._node_body = ix.face_body[ix.start]
@@ -261,9 +268,9 @@ class Localizer:
         detected = stat > self.detect_threshold
         if not (detected or force):
             return self._empty(stat, t0)
-        if self.strategy == "hierarchical":
+        if self.strategy == "hierarchical" and not self.flat:
             est = self._hierarchical(stat, region)
-        elif self.strategy == "brute-force":
+        elif self.strategy != "particle":
             est = self._brute_force(stat, region)
         else:
             est = self.particle_filter.localize(q, tau, stat)
