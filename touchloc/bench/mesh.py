@@ -83,6 +83,8 @@ class MeshBench:
 #: robot.yaml ``urdf`` reference
 BENCH_ROBOTS: dict[str, str] = {
     "kuka": "pybullet_data:kuka_iiwa/model.urdf",
+    "pybullet-panda": "pybullet_data:franka_panda/panda.urdf",
+    "xarm6": "pybullet_data:xarm/xarm6_robot.urdf",
 }
 
 
@@ -116,13 +118,16 @@ def limits(model: RobotModel) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sample_contacts(loc: Localizer, n: int, rng: np.random.Generator, mu: float = 0.5):
-    """Random contacts: list of dicts (q, body index, global face, p_B, f_B, wrench)."""
+    """Random contacts: list of dicts (q, body index, global face, p_B, f_B, wrench). The
+    faces are drawn in their body's own order, so that the contacts of a seed do not depend
+    on the index's (tree) order."""
     ix = loc.index
     lo, hi = limits(loc.model)
     out = []
     for _ in range(n):
         bi = int(rng.integers(len(ix.bodies)))
         faces = np.flatnonzero(ix.face_body == bi)
+        faces = faces[np.argsort(ix.face_id[faces], kind="stable")]
         w = ix.area[faces] / ix.area[faces].sum()
         g = int(faces[min(np.searchsorted(np.cumsum(w), rng.random()), len(faces) - 1)])
         u, v = rng.random(2)
@@ -162,6 +167,12 @@ def truth_floor(model: RobotModel, c: dict, body_index: int, tau: np.ndarray,
     M = (A[body_index][:, :3] + A[body_index][:, 3:] @ S) / sigma  # τ of a force at p
     f, *_ = np.linalg.lstsq(M, tau / sigma, rcond=None)
     return float(np.sum((tau / sigma - M @ f) ** 2))
+
+
+def _uncertified_miss(r: dict) -> bool:
+    # a wrong link that no ranking excuses, answered by a refinement that could not certify
+    # its best single-point fit over every face (a face past the refined top may fit better)
+    return not r["ok"] and not r["beyond"] and r.get("certified", float("nan")) == 0.0
 
 
 def _pct(x) -> float:
@@ -376,6 +387,7 @@ def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
                 d = dict(n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
                          optimum_link_pct=_pct([r["ok_opt"] for r in R]),
                          beyond_ranking_pct=_pct([r["beyond"] for r in R]),
+                         uncertified_miss_pct=_pct([_uncertified_miss(r) for r in R]),
                          err_mm_median=float(np.median(e)),
                          err_mm_p90=float(np.percentile(e, 90)),
                          coverage_pct=_pct([r["cov"] for r in R]),

@@ -14,8 +14,8 @@ STRATS = ("hierarchical", "brute-force", "particle")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="panda",
-                        help="panda | curved | planar | kuka (pybullet_data's iiwa) | path to "
-                             "a robot.yaml or a URDF")
+                        help="panda | curved | planar | kuka | pybullet-panda | xarm6 (the last "
+                             "three from pybullet_data) | path to a robot.yaml or a URDF")
     parser.add_argument("--surface", default=None, choices=("visual", "collision"),
                         help="meshes to localize on (default: the robot.yaml's bench.surface; "
                              "visual)")
