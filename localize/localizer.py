@@ -524,7 +524,11 @@ class Localizer:
             # action; the contact is where the line enters the surface first (docs/DESIGN.md §3.8)
             ties = hyps[:n_tie]
             f_dir = ties[0].force_world / max(np.linalg.norm(ties[0].force_world), 1e-300)
-            s = np.array([h.point_world @ f_dir for h in ties])
+            # only fits on the best fit's line of action are the same wrench: a neighbour's
+            # nearest point to the line, within the band but off it, is not an entry
+            off = np.array([h.point_world for h in ties]) - ties[0].point_world
+            s = off @ f_dir
+            s[np.linalg.norm(off - s[:, None] * f_dir, axis=1) > 1e-6] = np.inf
             # coplanar neighbours meet the line at the same point: then the better fit wins,
             # and among equal fits the lower (link, face) for a strategy-independent answer
             near = np.flatnonzero(s <= s.min() + 1e-6)
