@@ -24,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from touchloc.localize.contact import ContactModel, cone_directions, tangent_basis
+from touchloc.meshes import mesh_root
 
 VERSION = 4
 NODE_DIRS = 6  # edges of a node's cone: 6 bound as tightly as 8 here (same solves, -12 % time)
@@ -63,6 +64,12 @@ def cache_dir() -> Path:
     d = Path(os.environ.get("TOUCHLOC_CACHE", Path.home() / ".cache" / "touchloc"))
     d.mkdir(parents=True, exist_ok=True)
     return d
+
+
+def prebuilt_dir() -> Path:
+    """Directory of the search data shipped for the shipped robots' surfaces (files named as
+    in :func:`cache_dir`), read before the cache: a fresh install indexes them in seconds."""
+    return mesh_root() / "prebuilt"
 
 
 def surface_hash(triangles: np.ndarray) -> str:

@@ -37,7 +37,7 @@ import os
 import numpy as np
 from numba import njit
 
-from touchloc.localize.hierarchy import cache_dir, surface_hash
+from touchloc.localize.hierarchy import cache_dir, prebuilt_dir, surface_hash
 
 VERSION = 4
 BETA = 3.0  # far-field clusters: farther than BETA radii from the point (error ~1e-2)
@@ -312,17 +312,87 @@ def buried_faces(triangles: np.ndarray, normals: np.ndarray, eps: float = 1e-3,
     return buried
 
 
-def cached_buried(triangles: np.ndarray, normals: np.ndarray, use_cache: bool = True):
-    """:func:`buried_faces` through the disk cache (keyed by the surface hash)."""
-    path = cache_dir() / f"buried-v{VERSION}-{surface_hash(triangles)}.npy"
-    if use_cache and path.is_file():
-        try:
-            mask = np.load(path)
-            if mask.shape == (len(triangles),):
-                return mask
-        except Exception:  # torn cache file: recompute
-            pass
-    mask = buried_faces(triangles, normals)
+# ---- hygiene version 3 ----------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _winding_v3(points, skip, tris, lo, hi, out):
+    """Winding numbers (P,) of ``points`` (P, 3) w.r.t. triangles (K, 3, 3) (solid angle sum
+    / 4π, Van Oosterom–Strackee); points flagged in ``skip`` or outside box [lo, hi] get 0."""
+    for k in range(points.shape[0]):
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        out[k] = 0.0
+        if skip[k] or px < lo[0] or py < lo[1] or pz < lo[2] or px > hi[0] or py > hi[1] \
+                or pz > hi[2]:
+            continue
+        s = 0.0
+        for f in range(tris.shape[0]):
+            ax, ay, az = tris[f, 0, 0] - px, tris[f, 0, 1] - py, tris[f, 0, 2] - pz
+            bx, by, bz = tris[f, 1, 0] - px, tris[f, 1, 1] - py, tris[f, 1, 2] - pz
+            cx, cy, cz = tris[f, 2, 0] - px, tris[f, 2, 1] - py, tris[f, 2, 2] - pz
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+            num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+                   + (ax * cx + ay * cy + az * cz) * lb + (bx * cx + by * cy + bz * cz) * la)
+            s += 2.0 * np.arctan2(num, den)
+        out[k] = s / (4.0 * np.pi)
+
+
+def buried_faces_v3(triangles: np.ndarray, normals: np.ndarray, eps: float = 1e-3,
+                 min_faces: int = 8) -> np.ndarray:
+    """Hygiene version 3, kept bit for bit (the recovery envs released with it use its masks):
+    boolean mask (F,) of faces buried inside another part of the same surface.
+
+    triangles (F, 3, 3) m, normals (F, 3) outward unit. A face is buried when the point
+    ``eps`` (m) outside its centroid has generalized winding number > 1/2 with respect to
+    some edge-connected component other than its own (components of < ``min_faces`` faces
+    enclose nothing worth testing). The winding number is robust to the small holes that
+    visual meshes have (Panda link6: 41 shells, none closed), where ray parity is not.
+    """
+    F = len(triangles)
+    if F == 0:
+        return np.zeros(0, dtype=bool)
+    _, faces = merged_faces(triangles)
+    label, _ = components(faces)
+    p = triangles.mean(axis=1) + eps * normals
+    buried = np.zeros(F, dtype=bool)
+    w = np.zeros(F)
+    counts = np.bincount(label)
+    if len(counts) < 2:
+        return buried
+    for c in np.flatnonzero(counts >= min_faces):
+        sel = label == c
+        T = np.ascontiguousarray(triangles[sel])
+        V = T.reshape(-1, 3)
+        _winding_v3(p, sel | buried, T, V.min(axis=0), V.max(axis=0), w)
+        buried |= w > 0.5
+    return buried
+
+
+#: the hygiene versions a search can use: 4 (the default) and 3 (its predecessor)
+VERSIONS = (3, 4)
+
+
+def cached_buried(triangles: np.ndarray, normals: np.ndarray, use_cache: bool = True,
+                  version: int = VERSION) -> np.ndarray:
+    """:func:`buried_faces` (or, ``version`` 3, :func:`buried_faces_v3`) through the disk
+    cache (keyed by the surface hash); shipped robots' masks are read from
+    :func:`~touchloc.localize.hierarchy.prebuilt_dir` first."""
+    if version not in VERSIONS:
+        raise ValueError(f"hygiene version must be one of {VERSIONS}, got {version!r}")
+    name = f"buried-v{version}-{surface_hash(triangles)}.npy"
+    for path in (prebuilt_dir() / name, cache_dir() / name):
+        if (use_cache or path.parent == prebuilt_dir()) and path.is_file():
+            try:
+                mask = np.load(path)
+                if mask.shape == (len(triangles),):
+                    return mask
+            except Exception:  # torn cache file: recompute
+                pass
+    path = cache_dir() / name
+    mask = (buried_faces if version == 4 else buried_faces_v3)(triangles, normals)
     if use_cache:
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npy")
         np.save(tmp, mask)

@@ -13,10 +13,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from touchloc.localize.contact import ContactModel, cone_directions
-from touchloc.localize.hierarchy import VERSION as TREE_VERSION
-from touchloc.localize.hierarchy import cached_tree
+from touchloc.localize.hierarchy import TREE_VERSIONS, cached_tree
 from touchloc.localize.hygiene import cached_buried
 from touchloc.localize.model import RobotModel
+
+#: index versions: version N builds trees of version N (:data:`hierarchy.TREE_VERSIONS`) over
+#: the faces that hygiene of version N (:data:`hygiene.VERSIONS`) leaves; 4 is the default,
+#: 3 what the recovery envs released so far were built on
+INDEX_VERSIONS = TREE_VERSIONS
+INDEX_VERSION = INDEX_VERSIONS[-1]
 
 
 @dataclass
@@ -58,9 +63,11 @@ class SearchIndex:
 
 def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
                 leaf_size: int = 4, use_cache: bool = True, trees: bool = True,
-                tree_version: int = TREE_VERSION) -> SearchIndex:
-    """Concatenate every body's searchable faces (buried ones dropped) and their trees (of
-    ``tree_version``, :data:`hierarchy.TREE_VERSIONS`)."""
+                version: int = INDEX_VERSION) -> SearchIndex:
+    """Concatenate every body's searchable faces (buried ones dropped) and their trees, of
+    index ``version`` (:data:`INDEX_VERSIONS`)."""
+    if version not in INDEX_VERSIONS:
+        raise ValueError(f"index version must be one of {INDEX_VERSIONS}, got {version!r}")
     parts = []
     dropped = {}
     n_off = 0
@@ -72,7 +79,7 @@ def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
         T, N = body.triangles, body.normals
         ok = np.isfinite(T).all(axis=(1, 2)) & np.isfinite(N).all(axis=1)
         if hygiene and body.n_faces:
-            bur = cached_buried(T, N, use_cache=use_cache)
+            bur = cached_buried(T, N, use_cache=use_cache, version=version)
             ok &= ~bur
             dropped[body.name] = int(bur.sum())
         keep = np.flatnonzero(ok)
@@ -80,7 +87,7 @@ def build_index(model: RobotModel, contact: ContactModel, hygiene: bool = True,
             continue
         if trees:
             tree = cached_tree(T[keep], N[keep], contact, leaf_size=leaf_size,
-                               use_cache=use_cache, version=tree_version)
+                               use_cache=use_cache, version=version)
             perm = keep[tree.perm]
         else:
             tree, perm = None, keep

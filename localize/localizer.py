@@ -40,9 +40,7 @@ from touchloc.localize.columns import Problem
 from touchloc.localize.contact import ContactModel
 from touchloc.localize.detect import noise_cholesky, threshold
 from touchloc.localize.estimate import Estimate, Hypothesis, Region, _Unlisted, observability
-from touchloc.localize.hierarchy import TREE_VERSIONS
-from touchloc.localize.hierarchy import VERSION as TREE_VERSION
-from touchloc.localize.index import build_index
+from touchloc.localize.index import INDEX_VERSION, INDEX_VERSIONS, build_index
 from touchloc.localize.model import RobotModel, load_model
 from touchloc.localize.particle import ParticleFilter
 from touchloc.localize.refine import refine_faces
@@ -58,7 +56,7 @@ MAX_TIES = 64
 # bodies of lower rank have families of exact fits (docs/DESIGN.md §3.13): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
-#: with tree version 4, a model of at most this many faces is searched face by face by the
+#: with index version 4, a model of at most this many faces is searched face by face by the
 #: hierarchical strategy too: its trees cost more than they prune (the planar arm's 24 faces,
 #: 0.76 ms against brute force's 0.68 ms, same run); the answer is the same certified one
 FLAT_FACES = 256
@@ -91,11 +89,13 @@ class Localizer:
     :param leaf_size: faces per tree leaf.
     :param use_cache: keep trees and hygiene masks on disk (``$TOUCHLOC_CACHE`` or
         ``~/.cache/touchloc``); a cold build shows a progress bar on a terminal.
-    :param tree_version: the face trees' version (:data:`hierarchy.TREE_VERSIONS`): 4, the
-        default, builds in about a second per 100k faces; 3 is the tree the recovery envs
-        were released with (the same certified answers, but the order of the search, and so
-        the region, the evidence and the choice within a family of exact fits, follow the
-        tree).
+    :param index_version: the search index's version (:data:`index.INDEX_VERSIONS`): its
+        hygiene and its trees. 4, the default: hygiene that drops a face only inside its
+        body's solid, trees built in about a second per 100k faces, models of at most
+        :data:`FLAT_FACES` faces searched face by face. 3: what the recovery envs were
+        released with (its hygiene drops touchable faces of some meshes; its trees order
+        the search differently, and so the region, the evidence and the choice within a
+        family of exact fits).
     :param warm_up: load the compiled kernels at construction (:meth:`warm_up`), so that the
         first :meth:`localize` runs at full speed; the hierarchical search only (the others
         load theirs at their first query).
@@ -130,7 +130,7 @@ class Localizer:
         hygiene: bool = True,
         leaf_size: int = 4,
         use_cache: bool = True,
-        tree_version: int = TREE_VERSION,
+        index_version: int = INDEX_VERSION,
         heap_budget: int = 400_000,
         particle: dict | None = None,
         refine: bool = True,
@@ -148,8 +148,9 @@ class Localizer:
             raise ValueError("n_hypotheses and max_region must be >= 1")
         if not (np.isfinite(friction) and friction >= 0):
             raise ValueError(f"friction must be finite and >= 0, got {friction}")
-        if tree_version not in TREE_VERSIONS:
-            raise ValueError(f"tree_version must be one of {TREE_VERSIONS}, got {tree_version!r}")
+        if index_version not in INDEX_VERSIONS:
+            raise ValueError(f"index_version must be one of {INDEX_VERSIONS}, "
+                             f"got {index_version!r}")
         if not (region_resolution >= 0 and region_budget >= 0 and family_budget >= 0):
             raise ValueError("region_resolution, region_budget and family_budget must be >= 0")
         kind = contact or ("frictionless" if friction == 0 else "friction")
@@ -179,11 +180,11 @@ class Localizer:
         self.detect_threshold = threshold(n, false_alarm_rate)
         self.region_threshold = float(chi2.ppf(confidence, n))
         #: the hierarchical strategy searches this model face by face (:data:`FLAT_FACES`)
-        self.flat = (strategy == "hierarchical" and tree_version >= 4
+        self.flat = (strategy == "hierarchical" and index_version >= 4
                      and model.n_faces <= FLAT_FACES)
         searched = strategy == "hierarchical" and not self.flat
         self.index = build_index(model, self.contact, hygiene=hygiene, leaf_size=leaf_size,
-                                 use_cache=use_cache, trees=searched, tree_version=tree_version)
+                                 use_cache=use_cache, trees=searched, version=index_version)
         ix = self.index
         self._chain = model.chain.arrays()
         self._roots = np.array([model.bodies[k].root for k in ix.bodies], dtype=np.int64)
