@@ -488,12 +488,13 @@ class Arm:
             self._int_e = np.clip(self._int_e + self.sim.timestep * (self._reference()[0] - q),
                                   -lim, lim)
         applied = tau if self._friction is None else tau - self._friction(qd)
-        # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep.
+        # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep (a list:
+        # PyBullet converts one faster than an array)
         self._c.setJointMotorControlArray(self.id, self.joints, p.TORQUE_CONTROL,
-                                          forces=applied)
+                                          forces=applied.tolist())
         self.tau_cmd = tau
         p_WL = R_WL = None
         if self.record_link_frames:
             p_WL, R_WL = self.link_frames()
-        self.pre = PreStep(q=q.copy(), qd=qd.copy(), tau_cmd=tau, p_WL=p_WL, R_WL=R_WL,
-                           tau_applied=applied)
+        # q and qd are this step's own arrays (a new state read replaces them, never edits)
+        self.pre = PreStep(q=q, qd=qd, tau_cmd=tau, p_WL=p_WL, R_WL=R_WL, tau_applied=applied)

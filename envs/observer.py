@@ -34,6 +34,7 @@ from touchloc.envs.model_error import ModelErrorSpec
 from touchloc.meshes import mesh_root, sensor_presets
 
 DEFAULT_GAIN = 100.0  # 1/s: 10 ms time constant, settles (e^-5) in 50 ms
+_NOISE_BLOCK = 256  # sensor readings whose white noise is drawn at once
 
 
 class MomentumObserver:
@@ -208,16 +209,23 @@ class TorqueSensor:
         self.offset = np.zeros(self.dof)
         self._tare_left = self.spec.tare_steps
         self._tare_sum = np.zeros(self.dof)
+        self._noise = np.zeros((0, self.dof))  # white noise drawn ahead, a row per reading
+        self._next = 0
 
     def read(self, tau: np.ndarray) -> np.ndarray:
         """One reading (n,) N·m of the true/estimated torque ``tau`` (n,) N·m."""
         s = self.spec
-        x = np.asarray(tau, float) + self.bias
+        x = tau + self.bias
         if self._lagged is None or s.lag <= 0.0:
-            self._lagged = x.copy()
+            self._lagged = x
         else:
             self._lagged += self._lag_gain * (x - self._lagged)
-        raw = self._lagged + self.rng.normal(0.0, s.noise_rms, self.dof)
+        if self._next == self._noise.shape[0]:
+            # the same values, in the same order, as one draw per reading
+            self._noise = self.rng.normal(0.0, s.noise_rms, (_NOISE_BLOCK, self.dof))
+            self._next = 0
+        raw = self._lagged + self._noise[self._next]
+        self._next += 1
         if s.quantum > 0.0:
             raw = np.round(raw / s.quantum) * s.quantum
         if self._tare_left > 0:

@@ -113,7 +113,13 @@ from touchloc.envs.task import (
     support_radius,
 )
 from touchloc.localize import Localizer, RobotModel
-from touchloc.localize.freespace import extend_trail, free_poses, link_poses, plausible
+from touchloc.localize.freespace import (
+    TRAIL_MAX,
+    TRAIL_STEP,
+    free_poses,
+    link_poses,
+    plausible,
+)
 from touchloc.localize.kinematics import forward_kinematics, point_jacobian
 from touchloc.localize.localizer import from_settings
 from touchloc.localize.model import load_model
@@ -202,7 +208,8 @@ class Episode:
 
     Sensing (the last substep's reading), ground truth (PyBullet's contacts, the fcl
     clearance), contact memory shown in the observation, and the known free space
-    (configurations passed with the detector quiet, ``trail``, with their link poses).
+    (configurations passed with the detector quiet, ``trail``, with their link poses; brought
+    up to date at control rate, from the substeps' configurations in ``quiet``).
     """
 
     scenario: Scenario
@@ -232,8 +239,8 @@ class Episode:
     n_steps: int = 0
     last_estimate: Any = None
     last_hypothesis: Any = None  # the hypothesis of last_estimate shown in the observation
-    trail: list[np.ndarray] = field(default_factory=list)
-    trail_X: list[np.ndarray] = field(default_factory=list)
+    free: FreeTrail | None = None
+    quiet: list[np.ndarray] = field(default_factory=list)  # quiet substeps' q, not yet in trail
     # v1: contact judged at every physics step (see RecoveryEnv._judge_substep)
     n_first_contact: int | None = None  # simulator step of the first touch
     touched_link: str = ""  # the link of that touch
@@ -245,6 +252,49 @@ class Episode:
     any_contact: bool = False  # touched during the current control step
     recontact: bool = False  # a re-contact during the current control step
     settle: int = 0  # control steps at the goal, settled and out of contact, in a row
+
+    @property
+    def trail(self) -> list[np.ndarray]:
+        """Configurations (each (n,) rad) passed with the detector quiet."""
+        return [] if self.free is None else self.free.q
+
+    @property
+    def trail_X(self) -> list[np.ndarray]:
+        """Their link poses (each (L, 4, 4), :func:`~touchloc.localize.freespace.link_poses`)."""
+        return [] if self.free is None else self.free.X
+
+
+class FreeTrail:
+    """A free trail as :func:`~touchloc.localize.freespace.extend_trail` keeps it (the same
+    configurations), with the link poses computed only when asked for, for every new
+    configuration in one batched forward-kinematics call (which gives each the same poses as
+    a call of its own). ``chain`` the localizer model's, ``frames`` link name → chain index."""
+
+    def __init__(self, chain, frames: dict[str, int]) -> None:
+        self.chain = chain
+        self._links = list(frames.values())
+        self.q: list[np.ndarray] = []
+        self._X: list[np.ndarray] = []  # poses of q[:len(_X)]
+
+    def extend(self, Q) -> None:
+        """Keep the configurations of ``Q`` (k, n) more than ``TRAIL_STEP`` rad (max over
+        joints) from the last one kept; the latest ``TRAIL_MAX``."""
+        q = self.q
+        for x in np.atleast_2d(np.asarray(Q, float)):
+            if not q or np.abs(x - q[-1]).max() > TRAIL_STEP:
+                q.append(x.copy())
+        drop = len(q) - TRAIL_MAX
+        if drop > 0:
+            del q[:drop], self._X[:drop]
+
+    @property
+    def X(self) -> list[np.ndarray]:
+        """Link poses (each (L, 4, 4)) of every configuration kept, in order."""
+        new = self.q[len(self._X):]
+        if new:
+            X = forward_kinematics(self.chain, np.array(new))
+            self._X.extend(X[:, self._links])
+        return self._X
 
 
 class RecoveryEnv(gym.Env):
@@ -466,6 +516,7 @@ class RecoveryEnv(gym.Env):
             r_obstacle=support_radius(scen.shape),
             goal_X=link_poses(self.model.chain, self._frame_of, scen.q_goal),
             tau=np.zeros(self.arm.dof),
+            free=FreeTrail(self.model.chain, self._frame_of),
         )
         self.sensing.reset(seed=int(self.np_random.integers(2**62)))
         self.robot.track(scen.q_start)
@@ -478,6 +529,7 @@ class RecoveryEnv(gym.Env):
         ep.statistic = 0.0
         ep.n_motion = self.sim.n_steps
         ep.clear = self._clearance()
+        self._extend_trail()
         if ep.n_first_contact is not None:
             raise RuntimeError("the arm touched something while taring at the start pose")
 
@@ -563,6 +615,15 @@ class RecoveryEnv(gym.Env):
         if not self.task.v1:
             ep.step_force = float(np.linalg.norm(ep.impulse)) / CONTROL_DT
         ep.n_steps += 1
+        self._extend_trail()
+
+    def _extend_trail(self) -> None:
+        """The free trail, extended by the quiet substeps since the last call (in order, so
+        the trail is the one a call per substep would build)."""
+        ep = self.episode
+        if ep.quiet:
+            ep.free.extend(ep.quiet)
+            ep.quiet.clear()
 
     def _substep(self) -> None:
         """One physics step: the reading, the free trail, the contact impulse."""
@@ -571,7 +632,7 @@ class RecoveryEnv(gym.Env):
         r = self.sensing.read()
         ep.tau, ep.statistic, ep.detected = r.tau, r.statistic, r.detected
         if not r.detected:
-            extend_trail(ep.trail, ep.trail_X, self.model.chain, self._frame_of, self.arm.q)
+            ep.quiet.append(self.arm.q)
         if self.task.v1:
             self._judge_substep()
         else:
@@ -637,6 +698,7 @@ class RecoveryEnv(gym.Env):
 
     def _update_contact(self, was_in_contact: bool = False) -> bool:
         """Ground truth and the contact fields after a control step; True on a re-contact."""
+        self._extend_trail()
         ep = self.episode
         pts = contacts(self.arm)
         ep.in_contact = bool(pts)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import os
 import sys
+import time
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -68,6 +69,9 @@ class Simulator:
     Hooks registered with ``add_pre_step`` / ``add_post_step`` run around every physics
     substep, which is how the arm re-sends its torque command each step (PyBullet forgets
     a ``TORQUE_CONTROL`` command after one ``stepSimulation``).
+
+    ``physics_time``: wall seconds spent inside ``stepSimulation`` while ``time_physics`` is
+    True (off by default: two clock reads per step), the floor of any step's cost.
     """
 
     def __init__(
@@ -95,6 +99,8 @@ class Simulator:
         self._pre: list[Callable[[], None]] = []
         self._post: list[Callable[[], None]] = []
         self._closed = False
+        self.time_physics = False
+        self.physics_time = 0.0
 
     # -- bodies -----------------------------------------------------------------------------
     def add_body(self, name: str, body_id: int) -> int:
@@ -212,10 +218,16 @@ class Simulator:
         """Advance ``n`` physics steps of ``timestep`` seconds each."""
         if self._closed:
             raise RuntimeError("simulator is closed")
+        step = self.client.stepSimulation
         for _ in range(int(n)):
             for fn in self._pre:
                 fn()
-            self.client.stepSimulation()
+            if self.time_physics:
+                t0 = time.perf_counter()
+                step()
+                self.physics_time += time.perf_counter() - t0
+            else:
+                step()
             self.time += self.timestep
             self.n_steps += 1
             for fn in self._post:
