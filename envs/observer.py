@@ -27,6 +27,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from touchloc.envs.arm import Arm
 from touchloc.envs.contacts import contact_torque, contacts
@@ -71,12 +72,28 @@ class MomentumObserver:
             )
         self._step = arm.sim.n_steps
         _, qd, M, h = arm.dynamics()  # shared with the controller's next substep
-        dt = arm.sim.timestep
-        self._integral += dt * (arm.tau_cmd - self._h + self.estimate) + (M - self._M) @ qd
-        self.estimate = self.gain * (M @ qd - self._p0 - self._integral)
+        self.estimate = _observer_step(self._integral, self.estimate, arm.tau_cmd, M, self._M,
+                                       self._h, qd, self._p0, arm.sim.timestep, self.gain)
         self._M = M
         self._h = h
         return self.estimate
+
+
+@njit(cache=True)
+def _observer_step(integral, estimate, tau_cmd, M, M_prev, h_prev, qd, p0, dt, gain):
+    """One observer step: ``integral`` (n,) += dt (τ_cmd − h⁻ + r) + (M − M⁻) q̇ in place;
+    returns the new estimate ``r = K_O (M q̇ − p₀ − integral)`` (n,)."""
+    n = qd.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        dm = 0.0
+        p = 0.0
+        for j in range(n):
+            dm += (M[i, j] - M_prev[i, j]) * qd[j]
+            p += M[i, j] * qd[j]
+        integral[i] += dt * (tau_cmd[i] - h_prev[i] + estimate[i]) + dm
+        out[i] = gain * (p - p0[i] - integral[i])
+    return out
 
 
 class ExactEstimator:
@@ -215,22 +232,39 @@ class TorqueSensor:
     def read(self, tau: np.ndarray) -> np.ndarray:
         """One reading (n,) N·m of the true/estimated torque ``tau`` (n,) N·m."""
         s = self.spec
-        x = tau + self.bias
-        if self._lagged is None or s.lag <= 0.0:
-            self._lagged = x
-        else:
-            self._lagged += self._lag_gain * (x - self._lagged)
         if self._next == self._noise.shape[0]:
             # the same values, in the same order, as one draw per reading
             self._noise = self.rng.normal(0.0, s.noise_rms, (_NOISE_BLOCK, self.dof))
             self._next = 0
-        raw = self._lagged + self._noise[self._next]
+        first = self._lagged is None
+        if first:
+            self._lagged = np.empty(self.dof)
+        raw = _sensor_step(np.asarray(tau, float), self.bias, self._lagged,
+                           self._lag_gain if s.lag > 0.0 and not first else 1.0,
+                           self._noise[self._next], s.quantum)
         self._next += 1
-        if s.quantum > 0.0:
-            raw = np.round(raw / s.quantum) * s.quantum
         if self._tare_left > 0:
             self._tare_sum += raw
             self._tare_left -= 1
             if self._tare_left == 0:
                 self.offset = self._tare_sum / s.tare_steps
         return raw - self.offset
+
+
+@njit(cache=True)
+def _sensor_step(tau, bias, lagged, lag_gain, noise, quantum):
+    """The raw reading (n,): ``lagged`` (n,) += lag_gain (τ + b − lagged) in place (gain 1:
+    no lag, or the first reading), plus ``noise``, quantized to ``quantum`` (0: not)."""
+    n = tau.shape[0]
+    raw = np.empty(n)
+    for i in range(n):
+        x = tau[i] + bias[i]
+        if lag_gain == 1.0:
+            lagged[i] = x
+        else:
+            lagged[i] += lag_gain * (x - lagged[i])
+        r = lagged[i] + noise[i]
+        if quantum > 0.0:
+            r = np.round(r / quantum) * quantum
+        raw[i] = r
+    return raw
