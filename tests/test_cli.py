@@ -80,6 +80,24 @@ def test_bench_paper_json(tmp_path):
     assert (tmp_path / "cdf.png").stat().st_size > 10_000
 
 
+def test_bench_env_json(tmp_path, capsys):
+    path = tmp_path / "env.json"
+    env_id = "touchloc/PlanarArmRecovery-v0"
+    assert main(["bench", "env", "--env", env_id, "--localization", "none", "--localization",
+                 "estimate", "--steps", "3", "--json", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "physics" in out.splitlines()[1]  # the table's column
+    doc = json.loads(path.read_text())
+    assert list(doc) == [env_id]
+    row = doc[env_id]
+    assert set(row) == {"none", "estimate", "physics_share"}
+    assert set(row["physics_share"]) == {"none", "estimate"}
+    for mode in ("none", "estimate"):
+        assert row[mode] > 0.0
+        # stepSimulation runs inside step(), and is not all of it
+        assert 0.0 < row["physics_share"][mode] < 1.0
+
+
 def _one_line_exit_2(capsys, argv: list[str], *needles: str) -> str:
     assert main(argv) == 2
     cap = capsys.readouterr()
@@ -104,6 +122,9 @@ MISUSE = {
                  "touchloc/PandaRecovery-v0"),
     "evaluate-env": (["evaluate", "--env", "Panda", "--baseline", "stop"], "unknown env id"),
     "bench-mesh-robot": (["bench", "mesh", "--robot", "ur5"], "unknown robot 'ur5'", "panda"),
+    "bench-env-id": (["bench", "env", "--env", "Panda", "--json", "x.json"], "unknown env id",
+                     "touchloc/PandaRecovery-v0"),
+    "bench-env-steps": (["bench", "env", "--steps", "0"], "--steps", "at least 1"),
 }
 
 
