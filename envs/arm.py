@@ -14,6 +14,7 @@ import numpy as np
 import pybullet as p
 from numba import njit
 
+from touchloc.envs.dynamics import RigidBodyModel
 from touchloc.envs.sim import Simulator
 
 _DEFAULT_OMEGA = 30.0  # rad/s, closed-loop bandwidth of the tracking controller
@@ -116,8 +117,12 @@ class Arm:
 
     What the robot knows of itself is separate (:meth:`set_model`): without a nominal model
     the controller and :meth:`dynamics` use the simulated body's exact M and h; with one,
-    theirs. ``mass_matrix``/``inverse_dynamics`` and friends are always the simulated body's
-    (ground truth).
+    theirs. ``compiled_dynamics``: the exact M and h from the compiled
+    :class:`~touchloc.envs.dynamics.RigidBodyModel` instead of PyBullet's two calls (equal to
+    ~1e-13, so trajectories part at rounding level; the envs keep PyBullet's, which their
+    recorded rollouts hold: docs/DESIGN.md). ``mass_matrix``/``inverse_dynamics`` and friends
+    are always PyBullet's for the simulated body (ground truth; PyBullet builds their tree on
+    first use and does not update it on a later ``changeDynamics``, e.g. :meth:`set_payload`).
     """
 
     def __init__(
@@ -130,6 +135,7 @@ class Arm:
         expected_dof: int | None = None,
         use_inertia_from_file: bool = True,
         record_link_frames: bool = True,
+        compiled_dynamics: bool = False,
     ) -> None:
         self.sim = sim
         self.urdf = resolve_urdf(robot)
@@ -201,6 +207,11 @@ class Arm:
         self.record_link_frames = record_link_frames
         self._resets = 0
         self._base_frame: tuple[np.ndarray, np.ndarray] | None = None
+        self.compiled_dynamics = bool(compiled_dynamics)
+        # the simulated body's own M and h, compiled (gravity in the base frame)
+        self._rigid = RigidBodyModel.from_body(
+            c, self.id, self.urdf, self.base_frame()[1].T @ np.asarray(sim.gravity, float)
+        ) if self.compiled_dynamics else None
         self._ramp_n0: int | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int, int] | None = None
@@ -261,8 +272,9 @@ class Arm:
         key = (self.sim.n_steps, self._resets, self._model_version)
         if self._dyn_key != key:
             q, qd = self._state()
-            if self._model is not None:
-                self._M, self._h = self._model.dynamics(q, qd)
+            model = self._model if self._model is not None else self._rigid
+            if model is not None:
+                self._M, self._h = model.dynamics(q, qd)
                 self._dyn_key = key
                 return self._q, self._qd, self._M, self._h
             ql = q.tolist()
@@ -336,6 +348,8 @@ class Arm:
         if kg != self.payload:
             self._c.changeDynamics(self.id, self._payload_link,
                                    mass=self._payload_base_mass + float(kg))
+            if self._rigid is not None:
+                self._rigid = self._rigid.with_inertials(self._c, self.id)
             self.payload = float(kg)
             self._model_version += 1
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as p
 
+from touchloc.envs.dynamics import RigidBodyModel
 from touchloc.envs.sim import Client
 from touchloc.meshes import FrictionSpec, RobotSpec
 
@@ -126,12 +127,15 @@ class NominalModel:
     ``link_names`` are the arm's by PyBullet link index (the same URDF gives the same
     order); ``friction`` the robot's friction law, which the model adds times
     ``ModelError.friction_factor``; ``gravity`` (3,) m/s² the simulator's. :meth:`dynamics`
-    gives ``(M, h)`` at a state.
+    gives ``(M, h)`` at a state: PyBullet's for the nominal body, or with ``compiled`` the
+    compiled :class:`~touchloc.envs.dynamics.RigidBodyModel` of its inertials (:attr:`rigid`).
     """
 
     def __init__(self, urdf: Path, link_names: list[str], friction: Friction,
-                 gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)) -> None:
+                 gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
+                 compiled: bool = False) -> None:
         self.urdf = Path(urdf)
+        self.compiled = bool(compiled)
         self.link_names = list(link_names)
         self.friction = friction
         self._root = ET.parse(self.urdf).getroot()
@@ -159,6 +163,8 @@ class NominalModel:
         self._c.setPhysicsEngineParameter(enableFileCaching=0)
         self._loads = 0
         self.id: int | None = None
+        #: the compiled model of the loaded nominal body (``compiled`` only; None before load)
+        self.rigid: RigidBodyModel | None = None
         self.error: ModelError | None = None
         self._comp = np.zeros(0)
 
@@ -209,12 +215,20 @@ class NominalModel:
             (path.parent / f"nominal{self._loads - 1}.urdf").unlink(missing_ok=True)
         self.id = self._c.loadURDF(str(path), useFixedBase=True,
                                    flags=p.URDF_USE_INERTIA_FROM_FILE)
+        if self.compiled:  # the nominal body's inertials, as PyBullet read them
+            self.rigid = (RigidBodyModel.from_body(self._c, self.id, self.urdf, self._gravity)
+                          if self.rigid is None else self.rigid.with_inertials(self._c, self.id))
         self.error = error
         self._comp = error.friction_factor if self.friction.any else np.zeros(0)
         self._zeros: list[float] | None = None
 
     def dynamics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nominal ``M(q)`` (n, n) kg·m² and ``h(q, q̇) = C q̇ + g + τ̂_f(q̇)`` (n,) N·m."""
+        if self.rigid is not None:
+            M, h = self.rigid.dynamics(q, qd)
+            if self._comp.size and self._comp.any():
+                h += self._comp * self.friction(qd)
+            return M, h
         ql = q.tolist()
         if self._zeros is None:
             self._zeros = [0.0] * len(ql)
@@ -223,6 +237,15 @@ class NominalModel:
                      float)
         if self._comp.size and self._comp.any():
             h += self._comp * self.friction(qd)
+        return M, h
+
+    def pybullet_dynamics(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rigid-body part of :meth:`dynamics` (no friction) by PyBullet's
+        ``calculateMassMatrix`` and ``calculateInverseDynamics`` of the nominal body."""
+        ql = [float(x) for x in q]
+        M = np.array(self._c.calculateMassMatrix(self.id, ql), float)
+        h = np.array(self._c.calculateInverseDynamics(
+            self.id, ql, [float(x) for x in qd], [0.0] * len(ql)), float)
         return M, h
 
     def link_inertials(self) -> list[tuple[float, np.ndarray, np.ndarray]]:

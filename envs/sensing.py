@@ -69,7 +69,8 @@ class Sensing:
             friction_spec = FrictionSpec() if robot is None else robot.dynamics.friction
             friction = Friction(friction_spec, arm.dof, me.friction)
             n_links = len(arm.link_names)
-            self.nominal = NominalModel(arm.urdf, arm.link_names, friction, arm.sim.gravity)
+            self.nominal = NominalModel(arm.urdf, arm.link_names, friction, arm.sim.gravity,
+                                        compiled=arm.compiled_dynamics)
             self.nominal.load(exact_model_error(n_links, arm.dof, me.friction_compensated))
             arm.set_model(self.nominal)
             arm.set_friction(friction if friction.any else None)
