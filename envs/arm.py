@@ -76,6 +76,27 @@ def _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, kp, kd, emax, vmax, dt):
     return np.minimum(np.maximum(tau0 + alpha * m, -emax), emax)
 
 
+@njit(cache=True)
+def _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, q_lo, q_hi, integral, int_e, ki, cap, M, h,
+                    kp, kd, emax, vmax, dt):
+    """``(τ, q_d)``: the reference ``q_d`` (with ``ramp`` >= 0, ``q_t + ramp · q̇_d`` clipped to
+    [q_lo, q_hi]; else ``q_t``), the reference acceleration plus, with ``integral``, the capped
+    ``k_i ∫e``, and :func:`_tracking_torque` of them."""
+    n = q.shape[0]
+    q_d = np.empty(n)
+    qdd = np.empty(n)
+    for i in range(n):
+        x = q_t[i]
+        if ramp >= 0.0:
+            x = min(max(q_t[i] + ramp * qd_d[i], q_lo[i]), q_hi[i])
+        q_d[i] = x
+        a = qdd_d[i]
+        if integral:
+            a = a + min(max(ki * int_e[i], -cap), cap)
+        qdd[i] = a
+    return _tracking_torque(q, qd, q_d, qd_d, qdd, M, h, kp, kd, emax, vmax, dt), q_d
+
+
 def check_command(x: object, n: int, what: str) -> np.ndarray:
     """``x`` as a finite float array of shape (n,); ``ValueError`` naming the problem."""
     try:
@@ -466,41 +487,41 @@ class Arm:
         reference acceleration also gets integral action ``k_i ∫(q_d − q) dt``, capped, since
         the model's error would otherwise stay as a position error (DESIGN §4.7).
         """
+        return self._command(q, qd, M, h)[0]
+
+    def _command(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None,
+                 h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(τ, q_d)`` of :meth:`control_torque`, with the position reference tracked (None
+        under a raw torque command)."""
         emax = self._emax
         if self._tau_raw is not None:
-            return np.clip(self._tau_raw, -emax, emax)
-        q_d, qd_d, qdd_d = self._reference()
-        if self._model is not None:
-            # what the nominal model gets wrong is steady torque the PD alone leaves as a
-            # position error (large on light joints): integral action removes it
-            cap = self.kp * _I_CAP
-            qdd_d = qdd_d + np.clip(self.ki * self._int_e, -cap, cap)
+            return np.clip(self._tau_raw, -emax, emax), None
         if M is None or h is None:
             if self._model is not None:
                 M, h = self._model.dynamics(q, qd)
             else:
                 M = self.mass_matrix(q)
                 h = self.bias_torque(q, qd)
-        return _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, self.kp, self.kd, emax,
-                                self._vmax, self.sim.timestep)
-
-    def _reference(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q_d, qd_d, qdd_d = self._target
-        if self._ramp_n0 is not None:
-            q_d = q_d + ((self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep) * qd_d
-            q_d = np.minimum(np.maximum(q_d, self._q_lo), self._q_hi)
-        return q_d, qd_d, qdd_d
+        q_t, qd_d, qdd_d = self._target
+        # the ramp's time counted in steps (see set_target)
+        ramp = (-1.0 if self._ramp_n0 is None
+                else (self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep)
+        # under a nominal model, integral action: what the model gets wrong is steady torque
+        # the PD alone leaves as a position error (large on light joints)
+        return _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, self._q_lo, self._q_hi,
+                               self._model is not None, self._int_e, self.ki,
+                               self.kp * _I_CAP, M, h, self.kp, self.kd, emax, self._vmax,
+                               self.sim.timestep)
 
     def _pre_step(self) -> None:
         q, qd, M, h = self.dynamics()
-        tau = self.control_torque(q, qd, M, h)
-        if self._model is not None and self._tau_raw is None and np.all(
+        tau, q_d = self._command(q, qd, M, h)
+        if self._model is not None and q_d is not None and np.all(
                 np.abs(tau) < _I_SATURATED * self._emax):
             # conditional integration: while a torque saturates (a heavy arm accelerating, a
             # push) the error is the limit's, and integrating it winds up into a fling
             lim = _I_CAP * self.kp / self.ki
-            self._int_e = np.clip(self._int_e + self.sim.timestep * (self._reference()[0] - q),
-                                  -lim, lim)
+            self._int_e = np.clip(self._int_e + self.sim.timestep * (q_d - q), -lim, lim)
         applied = tau if self._friction is None else tau - self._friction(qd)
         # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep (a list:
         # PyBullet converts one faster than an array)

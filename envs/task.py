@@ -143,22 +143,33 @@ class ArmGeometry:
             self.objects[n] = objs
             self.halfspaces[n] = hull_halfspaces(hulls)
         self._poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._unplaced: set[str] = set()  # links whose fcl objects lag their pose
 
     def pose(self, X_WL: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
-        """Move each link's objects to (p_WL, R_WL)."""
-        for n, objs in self.objects.items():
+        """Move each link's objects to (p_WL, R_WL) (the fcl objects when next queried: a
+        distance query bounds far links without them)."""
+        for n in self.objects:
             p_WL, R_WL = X_WL[n]
             self._poses[n] = (np.asarray(p_WL, float), np.asarray(R_WL, float))
+        self._unplaced = set(self.objects)
+
+    def _placed(self, n: str) -> list[fcl.CollisionObject]:
+        """Link ``n``'s fcl objects at its current pose."""
+        objs = self.objects[n]
+        if n in self._unplaced:
+            p_WL, R_WL = self._poses[n]
             tf = fcl.Transform(R_WL, p_WL)
             for obj in objs:
                 obj.setTransform(tf)
+            self._unplaced.discard(n)
+        return objs
 
     def colliding(self, obstacle: fcl.CollisionObject) -> list[str]:
         """Links overlapping ``obstacle`` in the current poses."""
         out = []
-        for n, objs in self.objects.items():
+        for n in self.objects:
             if any(fcl.collide(o, obstacle, fcl.CollisionRequest(), fcl.CollisionResult())
-                   for o in objs):
+                   for o in self._placed(n)):
                 out.append(n)
         return out
 
@@ -186,7 +197,7 @@ class ArmGeometry:
                 if lb > exact_within:
                     bound = min(bound, lb)
                     continue
-            for o in self.objects[n]:
+            for o in self._placed(n):
                 d = fcl.distance(o, obstacle, fcl.DistanceRequest(), fcl.DistanceResult())
                 best = min(best, max(float(d), 0.0))
         return best if best < np.inf else float(bound)
