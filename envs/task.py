@@ -131,7 +131,9 @@ class ArmGeometry:
         for n in self.links:
             m = surfaces[n]
             c = 0.5 * (m.vertices.min(axis=0) + m.vertices.max(axis=0))
-            self.spheres[n] = (c, float(np.linalg.norm(m.vertices - c, axis=1).max()))
+            # a plain array: every arithmetic on a trimesh TrackedArray pays for its cache hooks
+            self.spheres[n] = (np.array(c, float), float(np.linalg.norm(m.vertices - c,
+                                                                         axis=1).max()))
             objs, hulls = [], []
             for piece in m.split(only_watertight=False) or [m]:
                 h = piece.convex_hull
