@@ -138,7 +138,8 @@ class Arm:
 
     What the robot knows of itself is separate (:meth:`set_model`): without a nominal model
     the controller and :meth:`dynamics` use the simulated body's exact M and h; with one,
-    theirs. ``compiled_dynamics``: the exact M and h from the compiled
+    theirs. ``compiled_dynamics``: the exact M and h (and a nominal model's that
+    :class:`~touchloc.envs.sensing.Sensing` builds) from the compiled
     :class:`~touchloc.envs.dynamics.RigidBodyModel` instead of PyBullet's two calls (equal to
     ~1e-13, so trajectories part at rounding level; the envs keep PyBullet's, which their
     recorded rollouts hold: docs/DESIGN.md). ``mass_matrix``/``inverse_dynamics`` and friends
