@@ -78,10 +78,11 @@ def _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, kp, kd, emax, vmax, dt):
 
 @njit(cache=True)
 def _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, q_lo, q_hi, integral, int_e, ki, cap, M, h,
-                    kp, kd, emax, vmax, dt):
-    """``(τ, q_d)``: the reference ``q_d`` (with ``ramp`` >= 0, ``q_t + ramp · q̇_d`` clipped to
-    [q_lo, q_hi]; else ``q_t``), the reference acceleration plus, with ``integral``, the capped
-    ``k_i ∫e``, and :func:`_tracking_torque` of them."""
+                    kp, kd, emax, vmax, dt, integrate, lim):
+    """``τ``: :func:`_tracking_torque` of the reference ``q_d`` (with ``ramp`` >= 0,
+    ``q_t + ramp · q̇_d`` clipped to [q_lo, q_hi]; else ``q_t``) and the reference acceleration
+    plus, with ``integral``, the capped ``k_i ∫e``. With ``integrate``, and every torque below
+    ``_I_SATURATED`` of its limit, ``int_e`` += dt (q_d − q) in place, clipped to ±lim."""
     n = q.shape[0]
     q_d = np.empty(n)
     qdd = np.empty(n)
@@ -94,7 +95,16 @@ def _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, q_lo, q_hi, integral, int_e, 
         if integral:
             a = a + min(max(ki * int_e[i], -cap), cap)
         qdd[i] = a
-    return _tracking_torque(q, qd, q_d, qd_d, qdd, M, h, kp, kd, emax, vmax, dt), q_d
+    tau = _tracking_torque(q, qd, q_d, qd_d, qdd, M, h, kp, kd, emax, vmax, dt)
+    if integrate:
+        # conditional integration: while a torque saturates (a heavy arm accelerating, a
+        # push) the error is the limit's, and integrating it winds up into a fling
+        for i in range(n):
+            if not abs(tau[i]) < _I_SATURATED * emax[i]:
+                return tau
+        for i in range(n):
+            int_e[i] = min(max(int_e[i] + dt * (q_d[i] - q[i]), -lim), lim)
+    return tau
 
 
 def check_command(x: object, n: int, what: str) -> np.ndarray:
@@ -488,15 +498,15 @@ class Arm:
         reference acceleration also gets integral action ``k_i ∫(q_d − q) dt``, capped, since
         the model's error would otherwise stay as a position error (DESIGN §4.7).
         """
-        return self._command(q, qd, M, h)[0]
+        return self._command(q, qd, M, h, integrate=False)
 
     def _command(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None,
-                 h: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        """``(τ, q_d)`` of :meth:`control_torque`, with the position reference tracked (None
-        under a raw torque command)."""
+                 h: np.ndarray | None, integrate: bool) -> np.ndarray:
+        """:meth:`control_torque`; with ``integrate``, under a nominal model, also the
+        integral action's step (DESIGN §4.7)."""
         emax = self._emax
         if self._tau_raw is not None:
-            return np.clip(self._tau_raw, -emax, emax), None
+            return np.clip(self._tau_raw, -emax, emax)
         if M is None or h is None:
             if self._model is not None:
                 M, h = self._model.dynamics(q, qd)
@@ -509,20 +519,15 @@ class Arm:
                 else (self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep)
         # under a nominal model, integral action: what the model gets wrong is steady torque
         # the PD alone leaves as a position error (large on light joints)
+        modeled = self._model is not None
         return _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, self._q_lo, self._q_hi,
-                               self._model is not None, self._int_e, self.ki,
-                               self.kp * _I_CAP, M, h, self.kp, self.kd, emax, self._vmax,
-                               self.sim.timestep)
+                               modeled, self._int_e, self.ki, self.kp * _I_CAP, M, h, self.kp,
+                               self.kd, emax, self._vmax, self.sim.timestep,
+                               integrate and modeled, _I_CAP * self.kp / self.ki)
 
     def _pre_step(self) -> None:
         q, qd, M, h = self.dynamics()
-        tau, q_d = self._command(q, qd, M, h)
-        if self._model is not None and q_d is not None and np.all(
-                np.abs(tau) < _I_SATURATED * self._emax):
-            # conditional integration: while a torque saturates (a heavy arm accelerating, a
-            # push) the error is the limit's, and integrating it winds up into a fling
-            lim = _I_CAP * self.kp / self.ki
-            self._int_e = np.clip(self._int_e + self.sim.timestep * (q_d - q), -lim, lim)
+        tau = self._command(q, qd, M, h, integrate=True)
         applied = tau if self._friction is None else tau - self._friction(qd)
         # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep (a list:
         # PyBullet converts one faster than an array)

@@ -65,6 +65,7 @@ class Friction:
         self.o = vec(spec.offset)
         self.v = scale * vec(spec.viscous)
         self._a0 = self.a / (1.0 + np.exp(-self.s * self.o))
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def any(self) -> bool:
@@ -72,7 +73,13 @@ class Friction:
         return bool(np.any(self.a) or np.any(self.v))
 
     def __call__(self, qd: np.ndarray) -> np.ndarray:
-        return self.a / (1.0 + np.exp(-self.s * (qd + self.o))) - self._a0 + self.v * qd
+        # the simulated joints and the nominal model's estimate ask at the same q̇ every step
+        last = self._last
+        if last is not None and np.array_equal(last[0], qd):
+            return last[1].copy()
+        tau = self.a / (1.0 + np.exp(-self.s * (qd + self.o))) - self._a0 + self.v * qd
+        self._last = (np.array(qd, float), tau.copy())
+        return tau
 
 
 @dataclass

@@ -55,7 +55,8 @@ class Detector:
     """The chi-square contact test for ``n`` joints, set up once for a stream of readings.
 
     ``noise_std`` as in :func:`noise_cholesky`; ``threshold`` is the quantile at
-    ``false_alarm_rate`` (per test). With a scalar noise std the whitening is a division.
+    ``false_alarm_rate`` (per test). With a scalar or per-joint noise std the whitening is a
+    division.
     """
 
     def __init__(self, n: int, noise_std: float | np.ndarray,
@@ -64,20 +65,19 @@ class Detector:
         self.L = noise_cholesky(noise_std, self.n)
         self.threshold = threshold(self.n, false_alarm_rate)
         s = np.asarray(noise_std, dtype=float)
-        self._sigma = float(s) if s.ndim == 0 else None
+        # a diagonal L: the solve is a division (the env's case, every substep)
+        self._sigma = float(s) if s.ndim == 0 else np.diag(self.L).copy() if s.ndim == 1 \
+            else None
 
     def statistic(self, tau: np.ndarray) -> float:
         """Whitened squared norm ``||L^-1 tau||^2`` of ``tau`` (n,) N·m (dimensionless)."""
-        if self._sigma is None:
-            return statistic(tau, self.L)
-        w = tau / self._sigma
-        return float(w @ w)
+        return self.test(tau)[1]
 
     def test(self, tau: np.ndarray) -> tuple[bool, float]:
         """``(detected, statistic)`` of ``tau`` (n,) N·m."""
         if self._sigma is None:
             s = statistic(tau, self.L)
-        else:  # the env's case, every substep: no solve, one call
+        else:
             w = tau / self._sigma
             s = float(w @ w)
         return s > self.threshold, s
