@@ -14,6 +14,7 @@ import numpy as np
 import pybullet as p
 from numba import njit
 
+from touchloc.envs.dynamics import RigidBodyModel
 from touchloc.envs.sim import Simulator
 
 _DEFAULT_OMEGA = 30.0  # rad/s, closed-loop bandwidth of the tracking controller
@@ -75,6 +76,37 @@ def _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, kp, kd, emax, vmax, dt):
     return np.minimum(np.maximum(tau0 + alpha * m, -emax), emax)
 
 
+@njit(cache=True)
+def _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, q_lo, q_hi, integral, int_e, ki, cap, M, h,
+                    kp, kd, emax, vmax, dt, integrate, lim):
+    """``τ``: :func:`_tracking_torque` of the reference ``q_d`` (with ``ramp`` >= 0,
+    ``q_t + ramp · q̇_d`` clipped to [q_lo, q_hi]; else ``q_t``) and the reference acceleration
+    plus, with ``integral``, the capped ``k_i ∫e``. With ``integrate``, and every torque below
+    ``_I_SATURATED`` of its limit, ``int_e`` += dt (q_d − q) in place, clipped to ±lim."""
+    n = q.shape[0]
+    q_d = np.empty(n)
+    qdd = np.empty(n)
+    for i in range(n):
+        x = q_t[i]
+        if ramp >= 0.0:
+            x = min(max(q_t[i] + ramp * qd_d[i], q_lo[i]), q_hi[i])
+        q_d[i] = x
+        a = qdd_d[i]
+        if integral:
+            a = a + min(max(ki * int_e[i], -cap), cap)
+        qdd[i] = a
+    tau = _tracking_torque(q, qd, q_d, qd_d, qdd, M, h, kp, kd, emax, vmax, dt)
+    if integrate:
+        # conditional integration: while a torque saturates (a heavy arm accelerating, a
+        # push) the error is the limit's, and integrating it winds up into a fling
+        for i in range(n):
+            if not abs(tau[i]) < _I_SATURATED * emax[i]:
+                return tau
+        for i in range(n):
+            int_e[i] = min(max(int_e[i] + dt * (q_d[i] - q[i]), -lim), lim)
+    return tau
+
+
 def check_command(x: object, n: int, what: str) -> np.ndarray:
     """``x`` as a finite float array of shape (n,); ``ValueError`` naming the problem."""
     try:
@@ -116,8 +148,13 @@ class Arm:
 
     What the robot knows of itself is separate (:meth:`set_model`): without a nominal model
     the controller and :meth:`dynamics` use the simulated body's exact M and h; with one,
-    theirs. ``mass_matrix``/``inverse_dynamics`` and friends are always the simulated body's
-    (ground truth).
+    theirs. ``compiled_dynamics``: the exact M and h (and a nominal model's that
+    :class:`~touchloc.envs.sensing.Sensing` builds) from the compiled
+    :class:`~touchloc.envs.dynamics.RigidBodyModel` instead of PyBullet's two calls (equal to
+    ~1e-13, so trajectories part at rounding level; the envs keep PyBullet's, which their
+    recorded rollouts hold: docs/DESIGN.md). ``mass_matrix``/``inverse_dynamics`` and friends
+    are always PyBullet's for the simulated body (ground truth; PyBullet builds their tree on
+    first use and does not update it on a later ``changeDynamics``, e.g. :meth:`set_payload`).
     """
 
     def __init__(
@@ -130,6 +167,7 @@ class Arm:
         expected_dof: int | None = None,
         use_inertia_from_file: bool = True,
         record_link_frames: bool = True,
+        compiled_dynamics: bool = False,
     ) -> None:
         self.sim = sim
         self.urdf = resolve_urdf(robot)
@@ -201,6 +239,11 @@ class Arm:
         self.record_link_frames = record_link_frames
         self._resets = 0
         self._base_frame: tuple[np.ndarray, np.ndarray] | None = None
+        self.compiled_dynamics = bool(compiled_dynamics)
+        # the simulated body's own M and h, compiled (gravity in the base frame)
+        self._rigid = RigidBodyModel.from_body(
+            c, self.id, self.urdf, self.base_frame()[1].T @ np.asarray(sim.gravity, float)
+        ) if self.compiled_dynamics else None
         self._ramp_n0: int | None = None
         self._state_key: tuple[int, int] | None = None
         self._dyn_key: tuple[int, int, int] | None = None
@@ -261,8 +304,9 @@ class Arm:
         key = (self.sim.n_steps, self._resets, self._model_version)
         if self._dyn_key != key:
             q, qd = self._state()
-            if self._model is not None:
-                self._M, self._h = self._model.dynamics(q, qd)
+            model = self._model if self._model is not None else self._rigid
+            if model is not None:
+                self._M, self._h = model.dynamics(q, qd)
                 self._dyn_key = key
                 return self._q, self._qd, self._M, self._h
             ql = q.tolist()
@@ -336,6 +380,8 @@ class Arm:
         if kg != self.payload:
             self._c.changeDynamics(self.id, self._payload_link,
                                    mass=self._payload_base_mass + float(kg))
+            if self._rigid is not None:
+                self._rigid = self._rigid.with_inertials(self._c, self.id)
             self.payload = float(kg)
             self._model_version += 1
 
@@ -452,48 +498,44 @@ class Arm:
         reference acceleration also gets integral action ``k_i ∫(q_d − q) dt``, capped, since
         the model's error would otherwise stay as a position error (DESIGN §4.7).
         """
+        return self._command(q, qd, M, h, integrate=False)
+
+    def _command(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None,
+                 h: np.ndarray | None, integrate: bool) -> np.ndarray:
+        """:meth:`control_torque`; with ``integrate``, under a nominal model, also the
+        integral action's step (DESIGN §4.7)."""
         emax = self._emax
         if self._tau_raw is not None:
             return np.clip(self._tau_raw, -emax, emax)
-        q_d, qd_d, qdd_d = self._reference()
-        if self._model is not None:
-            # what the nominal model gets wrong is steady torque the PD alone leaves as a
-            # position error (large on light joints): integral action removes it
-            cap = self.kp * _I_CAP
-            qdd_d = qdd_d + np.clip(self.ki * self._int_e, -cap, cap)
         if M is None or h is None:
             if self._model is not None:
                 M, h = self._model.dynamics(q, qd)
             else:
                 M = self.mass_matrix(q)
                 h = self.bias_torque(q, qd)
-        return _tracking_torque(q, qd, q_d, qd_d, qdd_d, M, h, self.kp, self.kd, emax,
-                                self._vmax, self.sim.timestep)
-
-    def _reference(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        q_d, qd_d, qdd_d = self._target
-        if self._ramp_n0 is not None:
-            q_d = q_d + ((self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep) * qd_d
-            q_d = np.minimum(np.maximum(q_d, self._q_lo), self._q_hi)
-        return q_d, qd_d, qdd_d
+        q_t, qd_d, qdd_d = self._target
+        # the ramp's time counted in steps (see set_target)
+        ramp = (-1.0 if self._ramp_n0 is None
+                else (self.sim.n_steps - self._ramp_n0 + 1) * self.sim.timestep)
+        # under a nominal model, integral action: what the model gets wrong is steady torque
+        # the PD alone leaves as a position error (large on light joints)
+        modeled = self._model is not None
+        return _command_torque(q, qd, q_t, qd_d, qdd_d, ramp, self._q_lo, self._q_hi,
+                               modeled, self._int_e, self.ki, self.kp * _I_CAP, M, h, self.kp,
+                               self.kd, emax, self._vmax, self.sim.timestep,
+                               integrate and modeled, _I_CAP * self.kp / self.ki)
 
     def _pre_step(self) -> None:
         q, qd, M, h = self.dynamics()
-        tau = self.control_torque(q, qd, M, h)
-        if self._model is not None and self._tau_raw is None and np.all(
-                np.abs(tau) < _I_SATURATED * self._emax):
-            # conditional integration: while a torque saturates (a heavy arm accelerating, a
-            # push) the error is the limit's, and integrating it winds up into a fling
-            lim = _I_CAP * self.kp / self.ki
-            self._int_e = np.clip(self._int_e + self.sim.timestep * (self._reference()[0] - q),
-                                  -lim, lim)
+        tau = self._command(q, qd, M, h, integrate=True)
         applied = tau if self._friction is None else tau - self._friction(qd)
-        # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep.
+        # TORQUE_CONTROL lasts one stepSimulation, hence re-sent every substep (a list:
+        # PyBullet converts one faster than an array)
         self._c.setJointMotorControlArray(self.id, self.joints, p.TORQUE_CONTROL,
-                                          forces=applied)
+                                          forces=applied.tolist())
         self.tau_cmd = tau
         p_WL = R_WL = None
         if self.record_link_frames:
             p_WL, R_WL = self.link_frames()
-        self.pre = PreStep(q=q.copy(), qd=qd.copy(), tau_cmd=tau, p_WL=p_WL, R_WL=R_WL,
-                           tau_applied=applied)
+        # q and qd are this step's own arrays (a new state read replaces them, never edits)
+        self.pre = PreStep(q=q, qd=qd, tau_cmd=tau, p_WL=p_WL, R_WL=R_WL, tau_applied=applied)
