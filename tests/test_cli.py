@@ -98,6 +98,17 @@ def test_bench_env_json(tmp_path, capsys):
         assert 0.0 < row["physics_share"][mode] < 1.0
 
 
+def test_bench_index_json(tmp_path, capsys):
+    path = tmp_path / "index.json"
+    assert main(["bench", "index", "--robot", "planar", "--surface", "collision", "--json",
+                 str(path)]) == 0
+    rows = json.loads(path.read_text())
+    assert len(rows) == 1 and rows[0]["robot"] == "planar" and rows[0]["faces"] == 24
+    r = rows[0]
+    assert r["prebuilt"] and r["cold_s"] > 0 and r["warm_s"] > 0 and r["first_ms"] > 0
+    assert "planar" in capsys.readouterr().out
+
+
 def _one_line_exit_2(capsys, argv: list[str], *needles: str) -> str:
     assert main(argv) == 2
     cap = capsys.readouterr()
@@ -125,6 +136,7 @@ MISUSE = {
     "bench-env-id": (["bench", "env", "--env", "Panda", "--json", "x.json"], "unknown env id",
                      "touchloc/PandaRecovery-v0"),
     "bench-env-steps": (["bench", "env", "--steps", "0"], "--steps", "at least 1"),
+    "bench-index-robot": (["bench", "index", "--robot", "ur5"], "unknown robot 'ur5'"),
 }
 
 

@@ -187,3 +187,21 @@ def test_noise_free_touchable_contacts_recovered_exactly(pybullet_robot):
     n, misses = line_of_action_misses(model, c, body, info, 240, seed=15)
     assert n >= 200, n
     assert not misses, f"{name}: {len(misses)} of {n} off the line of action: {misses[:10]}"
+
+
+def test_prebuilt_masks_are_current():
+    """The masks shipped for the shipped robots are what the current hygiene computes (a
+    hygiene change must rewrite them: ``touchloc bench index --write-prebuilt``)."""
+    from touchloc.localize import RobotModel
+    from touchloc.localize.hierarchy import prebuilt_dir, surface_hash
+    from touchloc.localize.hygiene import VERSION
+    from touchloc.meshes import urdf_path
+
+    model = RobotModel.from_urdf(urdf_path("panda"), surface="collision")
+    for body in model.bodies:
+        if not body.n_faces:
+            continue
+        path = prebuilt_dir() / f"buried-v{VERSION}-{surface_hash(body.triangles)}.npy"
+        assert path.is_file(), f"no prebuilt mask for {body.name}"
+        np.testing.assert_array_equal(np.load(path), buried_faces(body.triangles,
+                                                                  body.normals))

@@ -32,6 +32,7 @@ COMMANDS: dict[tuple[str | None, str], str] = {
     ("bench", "e2e"): "bench_e2e",
     ("bench", "env"): "bench_env",
     ("bench", "scenarios"): "bench_scenarios",
+    ("bench", "index"): "bench_index",
 }
 
 
