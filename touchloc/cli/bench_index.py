@@ -13,10 +13,10 @@ HELP = "the search index's cold build and first query per robot, in fresh proces
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", action="append", default=None,
-                        help="robot (repeatable; as bench mesh takes them; default: the "
+                        help="robot (repeatable; as bench mesh takes them) (default: the "
                              "shipped robots and kuka)")
     parser.add_argument("--surface", action="append", choices=("collision", "visual"),
-                        default=None, help="repeatable; default both")
+                        default=None, help="repeatable (default: both)")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--write-prebuilt", action="store_true",
                         help="first write the shipped robots' hygiene masks into "
