@@ -129,11 +129,10 @@ from touchloc.meshes.benchmark import benchmark_rules
 CONTROL_DT = 0.02  # s per env step (50 Hz)
 CLEAR_DISTANCE = 0.02  # m of true clearance that counts as cleared in time_to_clear
 FALSE_ALARM = 1e-6  # per test, detector and localizer
-#: the localizer's version in every env version so far (v0, v1): its search index (hygiene
-#: decides which faces can be answered, trees order the search, and so the region, the
-#: evidence and the choice within a family of exact fits) and its refinement; a new env
-#: version takes the current one
-LOCALIZER_VERSION = 3
+#: the localizer's search index in every env version so far (v0, v1): its hygiene decides
+#: which faces can be answered, its trees order the search (and so the region, the evidence
+#: and the choice within a family of exact fits); a new env version takes the current one
+INDEX_VERSION = 3
 LOCALIZATION = ("estimate", "oracle", "none")
 START_MODES = ("detection", "motion")
 MAX_NOMINAL_RETRIES = 20
@@ -381,7 +380,7 @@ class RecoveryEnv(gym.Env):
         self._localizer_kw = dict(surface=surface, in_plane=lz.in_plane, edges=lz.edges,
                                   friction=lz.friction if friction is None else friction,
                                   noise_std=self.sensing.noise_std, false_alarm_rate=FALSE_ALARM,
-                                  version=LOCALIZER_VERSION,
+                                  index_version=INDEX_VERSION,
                                   **({} if strategy is None else {"strategy": strategy}))
         self.model = robot_model(self.arm.urdf, surface, in_plane=lz.in_plane, edges=lz.edges)
         self.localizer = (make_localizer(self.arm.urdf, self._localizer_kw)

@@ -56,16 +56,10 @@ MAX_TIES = 64
 # bodies of lower rank have families of exact fits (docs/DESIGN.md §3.13): their ties lie
 # all over a curve of the surface, not along one line of action, and the rule does not apply
 TIE_RANK = 5
-#: with version 4, a model of at most this many faces is searched face by face by the
+#: with index version 4, a model of at most this many faces is searched face by face by the
 #: hierarchical strategy too: its trees cost more than they prune (the planar arm's 24 faces,
 #: 0.76 ms against brute force's 0.68 ms, same run); the answer is the same certified one
 FLAT_FACES = 256
-#: the localizer versions (each also its search index's, :data:`index.INDEX_VERSIONS`)
-VERSIONS = INDEX_VERSIONS
-#: version 4: when the refined best is not certified (a face past the refined top has a
-#: relaxed fit below it, so its single-point fit may be better), more faces are taken in
-#: relaxed order and refined, until it is or this many faces were considered
-CERTIFY_FACES = 1024
 
 
 class Localizer:
@@ -95,14 +89,13 @@ class Localizer:
     :param leaf_size: faces per tree leaf.
     :param use_cache: keep trees and hygiene masks on disk (``$TOUCHLOC_CACHE`` or
         ``~/.cache/touchloc``); a cold build shows a progress bar on a terminal.
-    :param version: the localizer's version (:data:`VERSIONS`), which is also its search
-        index's (:data:`index.INDEX_VERSIONS`: hygiene and trees). 4, the default: hygiene
-        that drops a face only inside its body's solid, trees built in about a second per
-        100k faces, models of at most :data:`FLAT_FACES` faces searched face by face, and a
-        refinement that certifies itself (:data:`CERTIFY_FACES`). 3: what the recovery envs
-        were released with (its hygiene drops touchable faces of some meshes; its trees
-        order the search differently, and so the region, the evidence and the choice within
-        a family of exact fits; its refinement stops at the top faces).
+    :param index_version: the search index's version (:data:`index.INDEX_VERSIONS`): its
+        hygiene and its trees. 4, the default: hygiene that drops a face only inside its
+        body's solid, trees built in about a second per 100k faces, models of at most
+        :data:`FLAT_FACES` faces searched face by face. 3: what the recovery envs were
+        released with (its hygiene drops touchable faces of some meshes; its trees order
+        the search differently, and so the region, the evidence and the choice within a
+        family of exact fits).
     :param warm_up: load the compiled kernels at construction (:meth:`warm_up`), so that the
         first :meth:`localize` runs at full speed; the hierarchical search only (the others
         load theirs at their first query).
@@ -137,7 +130,7 @@ class Localizer:
         hygiene: bool = True,
         leaf_size: int = 4,
         use_cache: bool = True,
-        version: int = INDEX_VERSION,
+        index_version: int = INDEX_VERSION,
         heap_budget: int = 400_000,
         particle: dict | None = None,
         refine: bool = True,
@@ -155,9 +148,9 @@ class Localizer:
             raise ValueError("n_hypotheses and max_region must be >= 1")
         if not (np.isfinite(friction) and friction >= 0):
             raise ValueError(f"friction must be finite and >= 0, got {friction}")
-        if version not in VERSIONS:
-            raise ValueError(f"version must be one of {VERSIONS}, got {version!r}")
-        self.version = int(version)
+        if index_version not in INDEX_VERSIONS:
+            raise ValueError(f"index_version must be one of {INDEX_VERSIONS}, "
+                             f"got {index_version!r}")
         if not (region_resolution >= 0 and region_budget >= 0 and family_budget >= 0):
             raise ValueError("region_resolution, region_budget and family_budget must be >= 0")
         kind = contact or ("frictionless" if friction == 0 else "friction")
@@ -187,11 +180,11 @@ class Localizer:
         self.detect_threshold = threshold(n, false_alarm_rate)
         self.region_threshold = float(chi2.ppf(confidence, n))
         #: the hierarchical strategy searches this model face by face (:data:`FLAT_FACES`)
-        self.flat = (strategy == "hierarchical" and version >= 4
+        self.flat = (strategy == "hierarchical" and index_version >= 4
                      and model.n_faces <= FLAT_FACES)
         searched = strategy == "hierarchical" and not self.flat
         self.index = build_index(model, self.contact, hygiene=hygiene, leaf_size=leaf_size,
-                                 use_cache=use_cache, trees=searched, version=version)
+                                 use_cache=use_cache, trees=searched, version=index_version)
         ix = self.index
         self._chain = model.chain.arrays()
         self._roots = np.array([model.bodies[k].root for k in ix.bodies], dtype=np.int64)
@@ -382,13 +375,8 @@ class Localizer:
             sp = np.searchsorted(need, sel)
             sel_args = (sel, r2[sel], beta[sp])
         nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
-
-        def more(k):
-            gk = order[:k]
-            return gk, rs[:k], self.solve_faces(gk)[1], float(rs[k]) if len(rs) > k else np.inf
-
         return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
-                            next_bound=nb, more=more)
+                            next_bound=nb)
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
@@ -447,22 +435,7 @@ class Localizer:
         else:
             reg = self._empty_region()
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb,
-                            more=lambda k: self._top_faces(k, band))
-
-    def _top_faces(self, k, band):
-        """The k best faces in relaxed order (g, r2, beta; more when ties run past k) and a
-        lower bound on every other face's relaxed fit, by the exact phase of a search of its
-        own (the region's search is already assembled); None when a buffer ran out."""
-        self._search(self.index.roots, k, False, band)
-        c = self._scr.counters
-        n_emit, size, status = int(c[0]), int(c[1]), int(c[4])
-        if status == bnb.BUDGET or n_emit == 0:
-            return None
-        slots = self._scr.emit[:n_emit]
-        nb = float(self._scr.hk[0]) if size else np.inf
-        return (self._scr.pool_face[slots], self._scr.pool_r2[slots].copy(),
-                self._scr.pool_beta[slots].copy(), nb)
+                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
 
     def _search(self, roots, k_min, want_region, band):
         lim = bnb.Limits(
@@ -635,26 +608,8 @@ class Localizer:
                                                   side="right")), g[0])
         return self._first_entry(hyps, n_tie)
 
-    def _certify(self, ref, k, next_bound, more, stat):
-        """Refine more faces, in relaxed order, until the best single-point fit is below the
-        relaxed fit of every face not refined (or :data:`CERTIFY_FACES` were considered):
-        ``more(k)`` gives the k best faces (g, r2, beta) and a lower bound on the rest.
-        Returns the refined hypotheses and that bound."""
-        band = self._band(stat)
-        while ref[0].residual > next_bound and k < CERTIFY_FACES:
-            k = min(4 * k, CERTIFY_FACES)
-            got = more(k)
-            if got is None:
-                break
-            g, r2, beta, next_bound = got
-            # a face whose relaxed fit is not below the best single-point fit cannot beat it
-            m = int(np.searchsorted(r2, ref[0].residual + band, side="left"))
-            if m:
-                ref = self._refined(g[:m], r2[:m], beta[:m])
-        return ref, next_bound
-
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats, points=None, next_bound=np.inf, more=None) -> Estimate:
+                stats, points=None, next_bound=np.inf) -> Estimate:
         hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
                                  min(n_tie, len(top)))
         optimum = hyps[0]
@@ -666,8 +621,6 @@ class Localizer:
             n_ref = int(np.searchsorted(top_r2, next_bound - self._band(stat), side="left"))
             if n_ref:
                 ref = self._refined(top[:n_ref], top_r2[:n_ref], top_beta[:n_ref])
-                if ref[0].residual > next_bound and more is not None and self.version >= 4:
-                    ref, next_bound = self._certify(ref, len(top), next_bound, more, stat)
                 # then the faces not refined (their relaxed fits bound them from below)
                 done = {(h.body, h.face) for h in ref}
                 hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
