@@ -481,7 +481,7 @@ def build_tree_v3(
     leaf_size: int = 4,
     split_angle: float = 35.0,
 ) -> Tree:
-    """:func:`build_tree` as tree version 3 built it (numpy, one node at a time, ~100×
+    """:func:`build_tree` as tree version 3 built it (numpy, one node at a time, ~50×
     slower): kept bit for bit, since the trees order the search and so its regions and
     evidence, and the envs released with it must observe what they did."""
     F = int(triangles.shape[0])
