@@ -351,6 +351,18 @@ def _geometry(tri, nrm, dirs_f, perm, start, end, n_dirs, whole_cos, corners, di
         ndir[i] = n_dirs
 
 
+def _check_surface(triangles: np.ndarray, normals: np.ndarray, leaf_size: int) -> int:
+    """The face count of a surface a tree can be built over, or a ValueError naming why not."""
+    F = int(triangles.shape[0])
+    if F == 0:
+        raise ValueError("cannot build a hierarchy over zero faces")
+    if not np.isfinite(triangles).all() or not np.isfinite(normals).all():
+        raise ValueError("triangles and normals must be finite (drop bad faces first)")
+    if leaf_size < 1:
+        raise ValueError(f"leaf_size must be >= 1, got {leaf_size}")
+    return F
+
+
 def build_tree(
     triangles: np.ndarray,
     normals: np.ndarray,
@@ -362,13 +374,7 @@ def build_tree(
 
     Leaves hold ≤ ``leaf_size`` faces; the root is node 0. Compiled: ~1 s per 100k faces.
     """
-    F = int(triangles.shape[0])
-    if F == 0:
-        raise ValueError("cannot build a hierarchy over zero faces")
-    if not np.isfinite(triangles).all() or not np.isfinite(normals).all():
-        raise ValueError("triangles and normals must be finite (drop bad faces first)")
-    if leaf_size < 1:
-        raise ValueError(f"leaf_size must be >= 1, got {leaf_size}")
+    F = _check_surface(triangles, normals, leaf_size)
     tri = np.ascontiguousarray(triangles, dtype=float)
     nrm = np.ascontiguousarray(normals, dtype=float)
     dirs_f = np.ascontiguousarray(cone_directions(nrm, model))  # (F, m, 3)
@@ -484,11 +490,7 @@ def build_tree_v3(
     """:func:`build_tree` as tree version 3 built it (numpy, one node at a time, ~50×
     slower): kept bit for bit, since the trees order the search and so its regions and
     evidence, and the envs released with it must observe what they did."""
-    F = int(triangles.shape[0])
-    if F == 0:
-        raise ValueError("cannot build a hierarchy over zero faces")
-    if not np.isfinite(triangles).all() or not np.isfinite(normals).all():
-        raise ValueError("triangles and normals must be finite (drop bad faces first)")
+    F = _check_surface(triangles, normals, leaf_size)
     dirs_f = cone_directions(normals, model)  # (F, m, 3)
     cen = triangles.mean(axis=1)
     perm = np.arange(F)

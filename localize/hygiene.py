@@ -325,19 +325,7 @@ def _winding_v3(points, skip, tris, lo, hi, out):
         if skip[k] or px < lo[0] or py < lo[1] or pz < lo[2] or px > hi[0] or py > hi[1] \
                 or pz > hi[2]:
             continue
-        s = 0.0
-        for f in range(tris.shape[0]):
-            ax, ay, az = tris[f, 0, 0] - px, tris[f, 0, 1] - py, tris[f, 0, 2] - pz
-            bx, by, bz = tris[f, 1, 0] - px, tris[f, 1, 1] - py, tris[f, 1, 2] - pz
-            cx, cy, cz = tris[f, 2, 0] - px, tris[f, 2, 1] - py, tris[f, 2, 2] - pz
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-            num = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-                   + (ax * cx + ay * cy + az * cz) * lb + (bx * cx + by * cy + bz * cz) * la)
-            s += 2.0 * np.arctan2(num, den)
-        out[k] = s / (4.0 * np.pi)
+        out[k] = _solid_angles(px, py, pz, tris, 0, tris.shape[0]) / (4.0 * np.pi)
 
 
 def buried_faces_v3(triangles: np.ndarray, normals: np.ndarray, eps: float = 1e-3,

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from touchloc.bench.mesh import robot_path
 from touchloc.localize import RobotModel
 from touchloc.localize.hierarchy import prebuilt_dir, surface_hash
 from touchloc.localize.hygiene import VERSIONS as HYGIENE_VERSIONS
@@ -63,19 +64,13 @@ def bench(robot: str, surface: str) -> dict:
     with tempfile.TemporaryDirectory() as cache:
         cold = _probe(robot, surface, cache)
         warm = _probe(robot, surface, cache)
-    model = RobotModel.from_urdf(_urdf(robot), surface=surface)
+    model = RobotModel.from_urdf(robot_path(robot), surface=surface)
     names = [f"buried-v{HYGIENE_VERSIONS[-1]}-{surface_hash(b.triangles)}.npy"
              for b in model.bodies if b.n_faces]
     return {"robot": robot, "surface": surface, "faces": cold["faces"],
             "cold_s": cold["build_s"], "warm_s": warm["build_s"],
             "first_ms": warm["first_ms"], "second_ms": warm["second_ms"],
             "prebuilt": all((prebuilt_dir() / n).is_file() for n in names)}
-
-
-def _urdf(robot: str) -> Path:
-    from touchloc.bench.mesh import robot_path
-
-    return robot_path(robot)
 
 
 def write_prebuilt(robots: tuple[str, ...] = ROBOTS,
@@ -87,7 +82,7 @@ def write_prebuilt(robots: tuple[str, ...] = ROBOTS,
     d.mkdir(parents=True, exist_ok=True)
     for robot in robots:
         for surface in surfaces:
-            model = RobotModel.from_urdf(_urdf(robot), surface=surface)
+            model = RobotModel.from_urdf(robot_path(robot), surface=surface)
             for body in model.bodies:
                 if not body.n_faces:
                     continue
