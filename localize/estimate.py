@@ -214,6 +214,8 @@ class Estimate:
     stats: dict[str, float] = field(default_factory=dict)
     optimum: Hypothesis | None = None
     evidence: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: (q, τ) samples of the current contact this estimate fuses (1: a single-shot estimate)
+    n_samples: int = 1
 
     @property
     def localized(self) -> bool:
