@@ -6,18 +6,34 @@ within the joint limits), τ = Jᵀf from the model plus Gaussian noise. Prints,
 correct-link % of the answer (``est.best``, per the localizer's ``select``) and of the
 minimum-residual face (``est.optimum``), the share of trials lost beyond any ranking by
 residual (``lost%``: the answer is on a wrong link and fits τ better than the true point can,
-with any force), position error median/p90 (mm), region coverage
+with any force), position error median/p90 (mm), the share of answers within 5 % of the true
+link's length of the truth (``in5%``; a link's length is the extent of its mesh along its
+principal axis, :func:`link_lengths`), region coverage
 (true face inside ``est.region``, cells and unresolved clusters included) and size (faces
-certified under the threshold, faces possibly under); per strategy latency median/p99, NNLS
+certified under the threshold, faces possible under); per strategy latency median/p99, NNLS
 solves and the agreement of hierarchical with brute force (optimum residuals of the relaxed
 fit, and the answers after the single-point refinement); and a scaling
 table over the same links remeshed (midpoint subdivision of the collision meshes) to
 ~1k/10k/100k faces. Each strategy is timed in a pass of its own over the same trials
 (``--interleave``: all strategies per trial, so that each query runs after the others' cache
-traffic; the answers are the same either way). The particle filter is reported single-shot
-(``particle``) and after
-``--stream`` samples of the same contact fed through ``loc.update`` (``particle-stream10``:
-accuracy of the last estimate, latency per sample).
+traffic; the answers are the same either way).
+
+Streamed rows (``--stream K``: ``hierarchical-streamK``, ``brute-force-streamK``,
+``particle-streamK``): each trial's contact persists while the arm moves. From the trial's
+q0 the arm moves in a straight line along a random joint direction, by a total motion drawn
+uniformly in ``--stream-motion`` (default 0.02–0.1 rad, the max-abs joint change from the
+first sample to the last) spread evenly over the K samples; the contact point, its face and
+the force direction stay fixed in the touched body's frame (the single-shot trial's, inside
+the friction cone), the force magnitude varies smoothly by a factor in [0.5, 1.5], and each
+τ_s = J_s(p)ᵀ f_s gets fresh noise σ (:func:`stream_contact`,
+:data:`touchloc.bench.motion.STREAM_MOTION_DOC`). Each strategy is fed the same K samples
+through ``loc.update`` after ``loc.reset()``; accuracy of the last estimate (the
+truth: the contact point posed at the last sample's q), ``lost%`` against the fused truth
+floor (the sum of the true point's best fits, any force per sample, over the samples the
+estimate fuses; the particle filter, whose residual is the last sample's, against that
+sample's floor), CPU time per update (each update timed; the hierarchical one also least
+over ``--passes`` replays of the whole stream after ``reset()``), and the agreement of the
+fused hierarchical answer with the fused brute force.
 
 The hierarchical search is timed over ``--passes`` passes of the same trials (the other
 trials run between two runs of one query, so its caches are as cold each time): ``best50`` /
@@ -37,6 +53,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
+from touchloc.bench.motion import STREAM_MOTION, STREAM_MOTION_DOC
 from touchloc.localize.localizer import Localizer
 from touchloc.localize.model import RobotModel
 from touchloc.meshes import ROBOTS, load_robot
@@ -61,7 +78,9 @@ class MeshBench:
     scaling: int = 20  #: queries per size in the scaling table (0: skip it)
     scaling_sizes: tuple[int, ...] = (1000, 10000, 100000)  #: faces per link
     scaling_brute: int = 5  #: brute-force queries per size in the scaling table
-    stream: int = 10  #: particle filter: also after this many streamed samples (0: skip)
+    stream: int = 10  #: also after this many streamed samples per contact (0: skip)
+    #: total joint motion (rad) of a streamed contact, drawn uniformly in [lo, hi]
+    stream_motion: tuple[float, float] = STREAM_MOTION
     select: str | None = None  #: the localizer's link choice (None: its own)
     interleave: bool = False  #: time the strategies interleaved per trial
     passes: int = 3  #: timing passes of the hierarchical search over the same trials
@@ -77,6 +96,12 @@ class MeshBench:
             raise ValueError(f"unknown strategies {bad}; choose from {list(STRATS)}")
         if int(self.trials) < 1 or int(self.passes) < 1 or not self.noise:
             raise ValueError("trials and passes must be at least 1, and noise non-empty")
+        if int(self.stream) < 0:
+            raise ValueError(f"stream must be >= 0 samples, got {self.stream}")
+        lo, hi = (float(x) for x in self.stream_motion)
+        if not 0.0 <= lo <= hi <= 1.0:
+            raise ValueError(f"stream_motion must be 0 <= lo <= hi <= 1 rad, got "
+                             f"{tuple(self.stream_motion)}")
 
 
 #: robots the bench knows by name besides the shipped ones (touchloc.meshes.ROBOTS), as a
@@ -213,6 +238,7 @@ def run(cfg: MeshBench) -> dict:
             "dropped_buried": ref.index.dropped_buried}
     rows = []
     n_ctl = control_iterations(CONTROL_MS)
+    lengths = link_lengths(model)
     for sigma in cfg.noise:
         rng = np.random.default_rng([cfg.seed, int(round(sigma * 1e6))])
         for s in cfg.strategies:
@@ -236,7 +262,7 @@ def run(cfg: MeshBench) -> dict:
                 c = contacts[0]
                 locs[s].localize(c["q"], truth_tau(model, c, int(ref.index.bodies[c["bi"]]))[0],
                                  force=True)
-            for i, (c, tau0, tau, p_W, link, body, face, floor) in enumerate(
+            for i, (c, _, tau, p_W, link, body, face, floor) in enumerate(
                     tqdm(trials, desc=f"sigma={sigma} {'/'.join(names)}", leave=False,
                          disable=None)):
                 for s in names:
@@ -253,7 +279,8 @@ def run(cfg: MeshBench) -> dict:
                         sigma=sigma, trial=i, strategy=s, link=link, ok=est.best.link == link,
                         ok_opt=opt.link == link,
                         beyond=est.best.link != link and est.best.residual < floor,
-                        err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
+                        err=(err := 1e3 * float(np.linalg.norm(est.best.point_world - p_W))),
+                        in5=err <= 50.0 * lengths[link],
                         cov=est.region.contains_face(body, face), size=est.region.count,
                         poss=est.region.possible, ms=dt, cpu=dc,
                         solves=est.stats["nnls_solves"], r2=opt.residual,
@@ -265,13 +292,12 @@ def run(cfg: MeshBench) -> dict:
                         tc = time.process_time()
                         _control_work(n_ctl)
                         rows[-1]["control"] = 1e3 * (time.process_time() - tc)
-                    if s == "particle" and cfg.stream > 0:
-                        rows.append(stream_row(loc, c, tau0, p_W, sigma, i, link, body, face,
-                                               cfg))
             if names == ["hierarchical"] and cfg.passes > 1:
                 retime(locs["hierarchical"], trials, [r for r in rows if r["sigma"] == sigma
                                                       and r["strategy"] == "hierarchical"],
                        cfg.passes - 1, f"sigma={sigma} timing passes")
+        if cfg.stream > 0:
+            rows += stream_rows(cfg, locs, trials, sigma, lengths)
     res = summarize(cfg, rows, ref)
     res["model"] = info
     if cfg.plot is not None:
@@ -280,6 +306,41 @@ def run(cfg: MeshBench) -> dict:
         res["scaling"] = scaling(cfg, model if cfg.surface == "collision" else
                                  RobotModel.from_urdf(path, surface="collision"))
     return res
+
+
+def stream_rows(cfg: MeshBench, locs: dict[str, Localizer], trials: list, sigma: float,
+                lengths: dict[str, float]) -> list[dict]:
+    """The streamed rows of one noise level: each trial's stream (:func:`stream_contact`,
+    seeded by (seed, sigma, trial)) fed to every strategy in a pass of its own (brute force
+    on ``cfg.brute_trials`` only), the hierarchical one retimed over ``cfg.passes``."""
+    from tqdm import tqdm
+
+    ref = next(iter(locs.values()))
+    model = ref.model
+    streams = []
+    for i, (c, *_) in enumerate(trials):
+        rng = np.random.default_rng([cfg.seed, int(round(sigma * 1e6)), i, 1])
+        streams.append(stream_contact(model, c, int(ref.index.bodies[c["bi"]]), cfg.stream,
+                                      sigma, rng, cfg.stream_motion))
+    out = []
+    for s, loc in locs.items():
+        n = len(trials)
+        if s == "brute-force" and cfg.brute_trials is not None:
+            n = min(n, cfg.brute_trials)
+        if n == 0:
+            continue
+        play_stream(loc, streams[0])  # compile and warm up the fusion outside the timed loop
+        rows = []
+        for i in tqdm(range(n), desc=f"sigma={sigma} {s}-stream{cfg.stream}", leave=False,
+                      disable=None):
+            c, _, _, _, link, body, face, _ = trials[i]
+            rows.append(stream_row(loc, s, streams[i], c, int(ref.index.bodies[c["bi"]]),
+                                   sigma, i, link, body, face, lengths[link]))
+        if s == "hierarchical" and cfg.passes > 1:
+            retime_streams(loc, streams[:n], rows, cfg.passes - 1,
+                           f"sigma={sigma} stream timing passes")
+        out += rows
+    return out
 
 
 @njit(cache=True)
@@ -320,37 +381,140 @@ def retime(loc: Localizer, trials: list, rows: list[dict], passes: int, desc: st
             r["cpu_min"] = min(r["cpu_min"], dc)
 
 
-def stream_row(loc: Localizer, c: dict, tau0: np.ndarray, p_W: np.ndarray, sigma: float,
-               trial: int, link: str, body: str, face: int, cfg) -> dict:
-    """The particle filter fed ``cfg.stream`` samples of one contact (same q, fresh noise
-    each, the first one the single-shot's τ's noise law) through ``loc.update``: accuracy of
-    the last estimate, latency per sample (the cost of one update)."""
-    n = loc.model.n_joints
-    rng = np.random.default_rng([cfg.seed, int(round(sigma * 1e6)), trial, 1])
+def link_lengths(model: RobotModel) -> dict[str, float]:
+    """Length (m) of each link with a surface: the extent of its mesh's vertices along their
+    principal axis (the direction they spread most: along the arm for an elongated link; the
+    planar arm's links: 1.0)."""
+    out = {}
+    for b in model.bodies:
+        for j, lk in enumerate(b.links):
+            V = b.triangles[b.face_link == j].reshape(-1, 3)
+            if not len(V):
+                continue
+            C = V - V.mean(axis=0)
+            x = C @ np.linalg.svd(C, full_matrices=False)[2][0]
+            out[lk] = float(x.max() - x.min())
+    return out
+
+
+def stream_contact(model: RobotModel, c: dict, body_index: int, k: int, sigma: float,
+                   rng: np.random.Generator,
+                   motion: tuple[float, float] = STREAM_MOTION) -> dict:
+    """``k`` samples of contact ``c`` (:func:`sample_contacts`) persisting while the arm
+    moves (:data:`touchloc.bench.motion.STREAM_MOTION_DOC`); τ by :func:`truth_tau`, as the
+    single-shot trials.
+
+    Returns q (k, n) rad, tau (k, n) N·m (noise ``sigma``), tau0 (k, n) noise-free, p_W
+    (k, 3) m the contact point posed at each q, scale (k,) the force's factor, and motion
+    the max-abs joint change from the first sample to the last (rad)."""
+    lo, hi = limits(model)
+    n = model.n_joints
+    q0 = np.asarray(c["q"], dtype=float)
+    d = rng.normal(size=n)
+    d /= np.abs(d).max()
+    total = rng.uniform(*motion)
+    d = np.where((q0 + total * d > hi) | (q0 + total * d < lo), -d, d)
+    amp, phi = rng.uniform(0.0, 0.5), rng.uniform(0.0, 2 * np.pi)
+    s = np.arange(k) / max(k - 1, 1)
+    Q = np.clip(q0 + total * s[:, None] * d, lo, hi)
+    scale = 1.0 + amp * np.sin(phi + np.pi * s)
+    tau0, p_W = np.zeros((k, n)), np.zeros((k, 3))
+    for i in range(k):
+        tau0[i], p_W[i] = truth_tau(model, dict(c, q=Q[i], f_B=scale[i] * c["f_B"]),
+                                    body_index)
+    tau = tau0 + rng.normal(scale=sigma, size=(k, n))
+    return dict(q=Q, tau=tau, tau0=tau0, p_W=p_W, scale=scale,
+                motion=float(np.abs(Q[-1] - Q[0]).max()))
+
+
+def play_stream(loc: Localizer, st: dict) -> tuple:
+    """Feed stream ``st`` (:func:`stream_contact`) through ``loc.update`` after
+    ``loc.reset()`` (and reset after). Returns the last estimate, per update wall and CPU
+    ms (k,) and NNLS solves (k,), the samples it fuses (indices into the stream: the
+    fusion's documented rule replayed, checked against ``est.n_samples``; else its last
+    ``n_samples``) and the number of restarts."""
+    Q, T = st["q"], st["tau"]
+    k = len(Q)
+    ms, cpu, sol = np.zeros(k), np.zeros(k), np.zeros(k)
+    move = float(getattr(loc, "fusion_move", 0.005))
+    window = int(getattr(loc, "fusion_window", 10))
+    kept: list[int] = []
+    restarts = 0
     loc.reset()
-    ms = cpu = 0.0
-    for _ in range(cfg.stream):
-        tau = tau0 + rng.normal(scale=sigma, size=n)
+    for i in range(k):
         t, tc = time.perf_counter(), time.process_time()
-        est = loc.update(c["q"], tau)
-        ms += 1e3 * (time.perf_counter() - t)
-        cpu += 1e3 * (time.process_time() - tc)
+        est = loc.update(Q[i], T[i])
+        ms[i] = 1e3 * (time.perf_counter() - t)
+        cpu[i] = 1e3 * (time.process_time() - tc)
+        sol[i] = est.stats.get("nnls_solves", float("nan"))
+        if est.stats.get("restarted", 0.0):
+            restarts += 1
+            kept = [i]
+        elif kept and np.abs(Q[i] - Q[kept[-1]]).max() < move:
+            kept[-1] = i
+        else:
+            kept = [*kept, i][-window:]
     loc.reset()
-    return dict(sigma=sigma, trial=trial, strategy=f"particle-stream{cfg.stream}", link=link,
-                ok=est.best.link == link, ok_opt=est.best.link == link, beyond=False,
-                err=1e3 * float(np.linalg.norm(est.best.point_world - p_W)),
-                cov=est.region.contains_face(body, face), size=est.region.count,
-                poss=est.region.possible, ms=ms / cfg.stream, cpu=cpu / cfg.stream,
-                solves=est.stats["nnls_solves"], r2=est.best.residual,
-                ms_min=ms / cfg.stream, cpu_min=cpu / cfg.stream, control=float("nan"))
+    n_s = int(getattr(est, "n_samples", 1))
+    if len(kept) != n_s:
+        kept = list(range(k - n_s, k))
+    return est, ms, cpu, sol, kept, restarts
+
+
+def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int,
+               sigma: float, trial: int, link: str, body: str, face: int,
+               length: float) -> dict:
+    """One streamed trial of ``strategy``: ``st`` (:func:`stream_contact`) fed through
+    ``loc.update``; the last estimate's accuracy against the contact point at the last
+    sample, its lost-beyond-ranking test against the fused truth floor (the particle
+    filter's residual is the last sample's: against that sample's floor), and the cost
+    per update."""
+    est, ms, cpu, sol, kept, restarts = play_stream(loc, st)
+    model = loc.model
+    if strategy == "particle":
+        kept = [len(st["q"]) - 1]
+    floor = sum(truth_floor(model, dict(c, q=st["q"][i]), body_index, st["tau"][i], sigma)
+                for i in kept)
+    opt = est.optimum or est.best
+    err = 1e3 * float(np.linalg.norm(est.best.point_world - st["p_W"][-1]))
+    return dict(sigma=sigma, trial=trial, strategy=f"{strategy}-stream{len(st['q'])}",
+                link=link, ok=est.best.link == link, ok_opt=opt.link == link,
+                beyond=est.best.link != link and est.best.residual < floor, err=err,
+                in5=err <= 50.0 * length, cov=est.region.contains_face(body, face),
+                size=est.region.count, poss=est.region.possible, ms=float(ms.mean()),
+                cpu=float(cpu.mean()), solves=float(np.nanmean(sol)), r2=opt.residual,
+                r2_best=est.best.residual, best_face=(est.best.body, int(est.best.face)),
+                certified=est.stats.get("refine_certified", float("nan")),
+                ms_min=float(ms.mean()), cpu_min=float(cpu.mean()), control=float("nan"),
+                upd_ms=ms, upd_cpu=cpu, upd_cpu_min=cpu.copy(), upd_solves=sol,
+                n_samples=int(getattr(est, "n_samples", 1)), restarts=restarts,
+                motion=st["motion"])
+
+
+def retime_streams(loc: Localizer, streams: list[dict], rows: list[dict], passes: int,
+                   desc: str) -> None:
+    """``passes`` more replays of each stream (after ``reset()``, the other trials' streams
+    between two replays of one), keeping each update's least CPU time in ``rows``
+    (``upd_cpu_min``, and ``cpu_min`` their mean); the answers must not change."""
+    from tqdm import tqdm
+
+    for _ in tqdm(range(passes), desc=desc, leave=False, disable=None):
+        for st, r in zip(streams, rows):
+            est, _, cpu, *_ = play_stream(loc, st)
+            if est.best.residual != r["r2_best"]:
+                raise RuntimeError("the same stream gave another answer on a timing pass")
+            r["upd_cpu_min"] = np.minimum(r["upd_cpu_min"], cpu)
+            r["cpu_min"] = float(r["upd_cpu_min"].mean())
 
 
 def _timing(R: list[dict]) -> dict:
-    ms = np.array([r["ms"] for r in R])
-    cpu = np.array([r["cpu"] for r in R])
-    sol = np.array([r["solves"] for r in R])
-    best = np.array([r["cpu_min"] for r in R])
-    return dict(latency_ms_median=float(np.median(ms)),
+    # streamed rows: over every update of every trial (``updates`` of them)
+    per_update = "upd_cpu" in R[0]
+    k_ms, k_cpu, k_sol, k_best = (("upd_ms", "upd_cpu", "upd_solves", "upd_cpu_min")
+                                  if per_update else ("ms", "cpu", "solves", "cpu_min"))
+    ms, cpu, sol, best = (np.hstack([r[k] for r in R]) for k in (k_ms, k_cpu, k_sol, k_best))
+    extra = {"updates": int(len(cpu))} if per_update else {}
+    return extra | dict(latency_ms_median=float(np.median(ms)),
                 latency_ms_p99=float(np.percentile(ms, 99)),
                 cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),
                 cpu_ms_best_median=float(np.median(best)),
@@ -390,9 +554,12 @@ def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
                          uncertified_miss_pct=_pct([_uncertified_miss(r) for r in R]),
                          err_mm_median=float(np.median(e)),
                          err_mm_p90=float(np.percentile(e, 90)),
+                         within5_pct=_pct([r["in5"] for r in R]),
                          coverage_pct=_pct([r["cov"] for r in R]),
                          region_median=float(np.median([r["size"] for r in R])),
                          possible_median=float(np.median([r["poss"] for r in R])))
+                if "n_samples" in R[0]:
+                    d |= _stream_stats(R)
                 by.setdefault(s, {})[lk] = d
                 if s == cfg.strategies[0] and sigma == main_sigma:
                     res["links"][lk] = d
@@ -402,7 +569,10 @@ def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
                     n=len(R), correct_link_pct=_pct([r["ok"] for r in R]),
                     optimum_link_pct=_pct([r["ok_opt"] for r in R]),
                     beyond_ranking_pct=_pct([r["beyond"] for r in R]),
+                    within5_pct=_pct([r["in5"] for r in R]),
                     coverage_pct=_pct([r["cov"] for r in R]))
+                if "n_samples" in R[0]:
+                    by[s]["all"] |= _stream_stats(R)
     for s in strats:
         R = [r for r in rows if r["strategy"] == s]
         d = _timing(R)
@@ -442,7 +612,31 @@ def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
         if cert:
             res["refine_certified_pct"] = _pct(cert)
             res["refine_certified_n"] = len(cert)
+        if cfg.stream > 0:
+            hs, bs = f"hierarchical-stream{cfg.stream}", f"brute-force-stream{cfg.stream}"
+            H = {(r["sigma"], r["trial"]): r for r in rows if r["strategy"] == hs}
+            B = [r for r in rows if r["strategy"] == bs]
+            if B:
+                # the fused optimum (what the search certifies), and the fused answer: the
+                # same face, or a tie of equal residual
+                res["stream_agreement_pct"] = _pct([
+                    abs(H[(b["sigma"], b["trial"])]["r2"] - b["r2"]) <= 1e-9 * max(1.0, b["r2"])
+                    for b in B])
+                res["stream_answer_agreement_pct"] = _pct([
+                    (h := H[(b["sigma"], b["trial"])])["best_face"] == b["best_face"]
+                    or abs(h["r2_best"] - b["r2_best"]) <= 1e-9 * max(1.0, b["r2_best"])
+                    for b in B])
+                res["stream_agreement_n"] = len(B)
+    if cfg.stream > 0:
+        res["stream"] = {"samples": cfg.stream, "motion_rad": list(cfg.stream_motion),
+                         "motion_model": STREAM_MOTION_DOC}
     return res
+
+
+def _stream_stats(R: list[dict]) -> dict:
+    return dict(n_samples_median=float(np.median([r["n_samples"] for r in R])),
+                restarted_pct=_pct([r["restarts"] > 0 for r in R]),
+                motion_rad_median=float(np.median([r["motion"] for r in R])))
 
 
 def plot(cfg: MeshBench, rows: list[dict], links: list[str], sigma: float,

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from touchloc.bench.motion import STREAM_MOTION, STREAM_MOTION_DOC
 from touchloc.cli._common import nonnegative_int, positive_int, write_text
 
 HELP = "contact localization on mesh arms: accuracy, latency and scaling per strategy"
@@ -34,8 +35,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scaling-brute", type=nonnegative_int, default=5,
                         help="brute-force queries per size in the scaling table (it is slow)")
     parser.add_argument("--stream", type=nonnegative_int, default=10,
-                        help="particle filter: also report it after this many streamed "
-                             "samples of each contact (loc.update; 0: skip)")
+                        help="also report every strategy after this many streamed samples "
+                             "of each contact, fed through loc.update after loc.reset() "
+                             "(rows STRATEGY-streamK; 0: skip). The contact persists while "
+                             "the arm moves: " + STREAM_MOTION_DOC.replace("%", "%%"))
+    parser.add_argument("--stream-motion", type=float, nargs=2, metavar=("LO", "HI"),
+                        default=list(STREAM_MOTION),
+                        help="a streamed contact's total joint motion (rad, max-abs joint "
+                             "change from its first sample to its last), uniform in [LO, HI] "
+                             "(e.g. 0.1 0.1: every contact moved 0.1 rad)")
     parser.add_argument("--select", default=None, choices=("evidence", "residual"),
                         help="localizer link choice (default: its own)")
     parser.add_argument("--interleave", action="store_true",
@@ -60,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         robot=args.robot, surface=args.surface, noise=tuple(args.noise), trials=args.trials,
         seed=args.seed, strategies=tuple(args.strategies), brute_trials=args.brute_trials,
         scaling=args.scaling, scaling_sizes=tuple(args.scaling_sizes),
-        scaling_brute=args.scaling_brute, stream=args.stream, select=args.select,
+        scaling_brute=args.scaling_brute, stream=args.stream,
+        stream_motion=tuple(args.stream_motion), select=args.select,
         interleave=args.interleave, passes=args.passes, plot=args.plot)
     path = mesh.robot_path(cfg.robot)
     print(f"touchloc bench mesh: robot {cfg.robot} ({path}), surface {cfg.surface}, "
@@ -82,31 +91,41 @@ def print_report(res: dict, control_ms: float) -> None:
           f"disk) {m['preparation_s']:.1f} s; dropped buried faces: {m['dropped_buried']}")
     for sigma, by in res["by_noise"].items():
         print(f"\n== sigma = {sigma} N·m ==")
-        print(f"{'strategy':17s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} {'lost%':>6s} "
-              f"{'err50':>7s} {'err90':>7s} {'cov%':>6s} {'region':>7s} {'poss':>7s}")
+        print(f"{'strategy':23s} {'link':18s} {'n':>4s} {'link%':>6s} {'opt%':>6s} "
+              f"{'lost%':>6s} {'err50':>7s} {'err90':>7s} {'in5%':>6s} {'cov%':>6s} "
+              f"{'region':>7s} {'poss':>7s} {'fused':>5s}")
         for s, per_link in by.items():
             for lk, d in per_link.items():
                 if lk == "all":
                     continue
-                print(f"{s:17s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
+                fused = f"{d['n_samples_median']:5.0f}" if "n_samples_median" in d else ""
+                print(f"{s:23s} {lk:18s} {d['n']:4d} {d['correct_link_pct']:6.1f} "
                       f"{d['optimum_link_pct']:6.1f} {d['beyond_ranking_pct']:6.1f} "
                       f"{d['err_mm_median']:7.1f} {d['err_mm_p90']:7.1f} "
-                      f"{d['coverage_pct']:6.1f} {d['region_median']:7.0f} "
-                      f"{d['possible_median']:7.0f}")
+                      f"{d['within5_pct']:6.1f} {d['coverage_pct']:6.1f} "
+                      f"{d['region_median']:7.0f} {d['possible_median']:7.0f} {fused}")
             if "all" in per_link:
                 t = per_link["all"]
-                print(f"{s:17s} {'(all)':18s} {t['n']:4d} {t['correct_link_pct']:6.1f} "
+                print(f"{s:23s} {'(all)':18s} {t['n']:4d} {t['correct_link_pct']:6.1f} "
                       f"{t['optimum_link_pct']:6.1f} {t['beyond_ranking_pct']:6.1f} {'':7s} "
-                      f"{'':7s} {t['coverage_pct']:6.1f}")
+                      f"{'':7s} {t['within5_pct']:6.1f} {t['coverage_pct']:6.1f}")
+    if "stream" in res:
+        st = res["stream"]
+        print(f"\n(STRATEGY-stream{st['samples']}: {st['samples']} samples of each contact "
+              f"through loc.update, the arm moving {st['motion_rad'][0]:g}-"
+              f"{st['motion_rad'][1]:g} rad (max-abs joint change) over them; the last "
+              f"estimate against the point at the last sample; lost% against the fused "
+              f"truth floor; fused: median samples the estimate fuses)")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
           f"cores are shared; best: each hierarchical query's least CPU time over "
-          f"{res['passes']} passes, the others timed once) ==\n"
-          f"{'strategy':17s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
+          f"{res['passes']} passes, the others timed once; streamed rows: per update, over "
+          f"every update) ==\n"
+          f"{'strategy':23s} {'n':>5s} {'lat50 ms':>9s} {'lat99 ms':>9s} "
           f"{'cpu50 ms':>9s} {'cpu99 ms':>9s} {'best50':>7s} {'best99':>7s} {'solves50':>9s} "
           f"{'solves99':>9s}")
 
     def line(label: str, d: dict) -> str:
-        return (f"{label:17s} {d['n']:5d} {d['latency_ms_median']:9.2f} "
+        return (f"{label:23s} {d['n']:5d} {d['latency_ms_median']:9.2f} "
                 f"{d['latency_ms_p99']:9.2f} {d['cpu_ms_median']:9.2f} {d['cpu_ms_p99']:9.2f} "
                 f"{d['cpu_ms_best_median']:7.2f} {d['cpu_ms_best_p99']:7.2f} "
                 f"{d['solves_median']:9.0f} {d['solves_p99']:9.0f}")
@@ -127,6 +146,11 @@ def print_report(res: dict, control_ms: float) -> None:
               f"{res['speedup_median']:.1f}x (CPU {res['cpu_speedup_median']:.1f}x), "
               f"NNLS-solve ratio {res['solve_ratio_median']:.0f}x (same run); answers "
               f"(est.best residual) equal in {res['answer_agreement_pct']:.2f} %")
+        if "stream_agreement_pct" in res:
+            print(f"fused (streamed) hierarchical = fused brute-force optimum (1e-9 rel) in "
+                  f"{res['stream_agreement_pct']:.2f} % of {res['stream_agreement_n']} trials; "
+                  f"answers (same face, or est.best residual equal) in "
+                  f"{res['stream_answer_agreement_pct']:.2f} %")
         if "refine_certified_pct" in res:
             print(f"hierarchical: best single-point fit certified over every face in "
                   f"{res['refine_certified_pct']:.1f} % of {res['refine_certified_n']} trials")
