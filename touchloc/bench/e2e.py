@@ -1,12 +1,18 @@
 """End to end (``touchloc bench e2e``): simulated collisions, τ̂ from the momentum observer
-and sensor, localized at detection; and false alarms in free motion.
+and sensor, localized at detection and fused over the rest of the contact; and false alarms in
+free motion.
 
 Each trial puts a sphere on the path a chosen link sweeps between two random configurations,
 drives the arm into it under computed-torque control with the preset's sensing (sensor model
 and, for presets that have one, the robot's model error: :class:`~touchloc.envs.sensing.
 Sensing`), and hands the reading at the first detection to the
 :class:`~touchloc.localize.Localizer`. The truth is PyBullet's own contact points on the arm
-at that step (force-weighted mean) and the link they lie on. The free-motion runs are the
+at that step (force-weighted mean) and the link they lie on. The press goes on after the
+detection (to its end point, then a hold): from the detection on, every control step's
+reading is fed to the localizer's fusion (``loc.update`` after ``loc.reset()``) while the
+contact lasts, i.e. until the detector stops firing, the arm leaves the sphere, the press
+ends, or ``fuse_steps`` readings were fed; the fused estimate at that last step is scored
+against that step's contact points. The free-motion runs are the
 robot's task motions (its robot.yaml's start box, move lengths and speed) with no obstacle:
 every detection there is a false alarm.
 """
@@ -49,6 +55,14 @@ class PressResult:
     links_touched: int = 1
     delay_ms: float = -1.0
     early: bool = False
+    #: the fused estimate at the end of the contact: its link (None: no fusion), the link
+    #: touched then, its error (m) against that step's contact point, the samples it fuses
+    #: (``est.n_samples``) and the readings fed (one per control step from the detection on)
+    fused_link: str | None = None
+    fused_true_link: str = ""
+    fused_error_m: float = np.inf
+    fused_samples: int = 0
+    fused_updates: int = 0
 
 
 def _truth(pts: list) -> tuple[str, np.ndarray, float, int]:
@@ -74,14 +88,23 @@ def press_trial(
     tries: int = 20,
     at: str = "detection",
     speed: float | None = None,
+    fuse_steps: int = 200,
 ) -> PressResult:
     """Drive ``link`` of ``robot`` into a sphere and localize from the sensed τ̂: at the first
     detection after the first contact (``at="detection"``), or at the end of the press
     (``at="press"``). The approach takes ``approach_s``, or with ``speed`` (rad/s) the time
     of a smoothstep whose peak joint speed is ``speed`` (the robot's nominal speed: the
-    detector's noise model is set for the task's speeds, DESIGN §4.7)."""
+    detector's noise model is set for the task's speeds, DESIGN §4.7).
+
+    With ``at="detection"`` the press goes on after the detection and ``localizer.update``
+    fuses each control step's (q, τ̂) from the detection on, while the detector fires and the
+    arm touches the sphere, at most ``fuse_steps`` of them (0: no fusion); the result's
+    ``fused_*`` fields score its last estimate against the contact at that step. The
+    estimate at detection is the same as without the fusion (the simulation up to it is)."""
     if at not in ("detection", "press"):
         raise ValueError(f"at must be 'detection' or 'press', got {at!r}")
+    if int(fuse_steps) < 0:
+        raise ValueError(f"fuse_steps must be >= 0, got {fuse_steps}")
     with Simulator() as sim:
         arm = Arm(sim, robot)
         li = arm.link_index(link)
@@ -112,8 +135,16 @@ def press_trial(
         k_contact = k_detect = None
         early = False
         pts: list = []
+        fused, end_pts, n_fed = None, [], 0
         for k in drive_into(arm, q0, q_press, approach_s, hold_s):
             r = sensing.read()
+            if fused is not None:  # the contact goes on: fuse its readings while it lasts
+                now = contacts(arm)
+                if not (r.detected and now) or n_fed >= fuse_steps:
+                    break
+                fused = localizer.update(arm.q, r.tau)
+                end_pts, n_fed = now, n_fed + 1
+                continue
             tau_hat = r.tau
             if k_contact is None and arm.sim.contact_points(arm.id):
                 now = contacts(arm)
@@ -126,10 +157,25 @@ def press_trial(
                     k_detect = k
                     if at == "detection":
                         pts = contacts(arm)
-                        break
+                        q = arm.q.copy()
+                        if not pts or fuse_steps == 0:
+                            break
+                        localizer.reset()
+                        fused = localizer.update(q, tau_hat)
+                        end_pts, n_fed = pts, 1
         if at == "press" or not pts:
             pts = contacts(arm)
-        q = arm.q.copy()
+        if at == "press" or k_detect is None or not pts:
+            q = arm.q.copy()
+    fuse = {}
+    if fused is not None:
+        localizer.reset()
+        end_link, p_end, _, _ = _truth(end_pts)
+        fuse = dict(fused_true_link=end_link, fused_samples=int(fused.n_samples),
+                    fused_updates=n_fed)
+        if fused.localized:
+            fuse |= dict(fused_link=fused.best.link,
+                         fused_error_m=float(np.linalg.norm(fused.best.point_world - p_end)))
     if not pts:  # the arm's tracking error (model error) kept it off the sphere
         return PressResult(link, "", None, False, np.full(3, np.nan), None, np.inf, 0.0, False,
                            0, -1.0, early)
@@ -145,7 +191,7 @@ def press_trial(
     err = float(np.linalg.norm(est.best.point_world - p_true))
     inside = est.region.contains(true_link, p_true, tol=0.02)
     return PressResult(link, true_link, est.best.link, k_detect is not None, p_true,
-                       est.best.point_world, err, force, inside, n_links, delay, early)
+                       est.best.point_world, err, force, inside, n_links, delay, early, **fuse)
 
 
 def free_motion(robot: str | Path, preset: str, steps: int, rng: np.random.Generator,
@@ -173,7 +219,11 @@ def free_motion(robot: str | Path, preset: str, steps: int, rng: np.random.Gener
 
 def summarize(results: list[PressResult]) -> dict[str, dict[str, float]]:
     """Per touched link: trials, right link % (an undetected trial counts as wrong), median
-    and 90th-percentile error (mm) over the detected trials, detected %.
+    and 90th-percentile error (mm) over the detected trials, detected %; and the fused
+    estimate at the end of the contact: ``fused_right_link_pct`` (against the link touched
+    then; a trial without a fused estimate counts as wrong), ``fused_err_mm_median`` /
+    ``_p90`` over the fused trials, ``fused_samples_median`` (samples the estimate fuses)
+    and ``fused_steps_median`` (readings fed, one per control step from the detection on).
 
     Trials that touched several links at once break the single-contact hypothesis the
     localizer tests; they are counted under ``"multi-link"`` and left out of the rest, as are
@@ -195,6 +245,21 @@ def summarize(results: list[PressResult]) -> dict[str, dict[str, float]]:
             "detected_pct": 100.0 * float(np.mean([r.detected for r in rs])),
             "in_region_pct": 100.0 * float(np.mean([r.in_region for r in rs])),
         }
+        fused = [r for r in rs if r.fused_updates > 0]
+        if not any(r.fused_updates > 0 for r in results):
+            continue  # no fusion in this run
+        ferr = np.array([r.fused_error_m for r in fused if np.isfinite(r.fused_error_m)])
+        out[link] |= {
+            "fused_right_link_pct": 100.0 * sum(r.fused_link == r.fused_true_link
+                                                for r in fused) / len(rs),
+            "fused_err_mm_median": 1e3 * float(np.median(ferr)) if ferr.size else float("nan"),
+            "fused_err_mm_p90": 1e3 * float(np.quantile(ferr, 0.9)) if ferr.size
+            else float("nan"),
+            "fused_samples_median": float(np.median([r.fused_samples for r in fused]))
+            if fused else float("nan"),
+            "fused_steps_median": float(np.median([r.fused_updates for r in fused]))
+            if fused else float("nan"),
+        }
     if multi:
         out["multi-link"] = {"trials": float(len(multi))}
     if missed:
@@ -205,11 +270,12 @@ def summarize(results: list[PressResult]) -> dict[str, dict[str, float]]:
 def run(robot: str = "curved", links: tuple[str, ...] | None = None,
         trials: int = 20, seed: int = 0, preset: str = "panda", surface: str = "visual",
         strategy: str | None = None, progress: bool = True,
-        free_steps: int = 10_000) -> dict:
+        free_steps: int = 10_000, fuse_steps: int = 200) -> dict:
     """``trials`` presses per link of ``robot`` (shipped name, robot.yaml or URDF path) on
     ``links`` (None: the robot.yaml's ``bench.e2e_links``) under sensor ``preset``, approached
     at the robot.yaml's ``task.nominal_speed`` (0.4 s approaches without one), localized at
-    detection with ``surface`` and ``strategy`` (None: the localizer's default), and
+    detection with ``surface`` and ``strategy`` (None: the localizer's default) and fused over
+    the rest of the contact, at most ``fuse_steps`` control steps (:func:`press_trial`), and
     ``free_steps`` physics steps of free motion; returns the settings, :func:`summarize`'s
     table under ``"links"``, ``false_alarms_per_10k_steps`` and
     ``detection_delay_ms_median`` (over detected presses)."""
@@ -225,6 +291,8 @@ def run(robot: str = "curved", links: tuple[str, ...] | None = None,
         raise ValueError(f"trials must be at least 1, got {trials}")
     if int(free_steps) < 0:
         raise ValueError(f"free_steps must be >= 0, got {free_steps}")
+    if int(fuse_steps) < 0:
+        raise ValueError(f"fuse_steps must be >= 0, got {fuse_steps}")
     spec = None
     if robot in ROBOTS or str(robot).endswith((".yaml", ".yml")):
         spec = load_robot(robot)
@@ -244,12 +312,13 @@ def run(robot: str = "curved", links: tuple[str, ...] | None = None,
     results = []
     for link in tqdm(links, desc="links", leave=False, disable=not progress):
         for _ in tqdm(range(int(trials)), desc=link, leave=False, disable=not progress):
-            results.append(press_trial(urdf, link, loc, rng, preset=preset, speed=speed))
+            results.append(press_trial(urdf, link, loc, rng, preset=preset, speed=speed,
+                                       fuse_steps=int(fuse_steps)))
     alarms, steps = (free_motion(urdf, preset, int(free_steps), rng, spec) if free_steps
                      else (0, 0))
     delays = [r.delay_ms for r in results if r.delay_ms >= 0]
     return {"robot": str(robot), "sensor": preset, "seed": seed, "surface": surface,
-            "trials": int(trials), "links": summarize(results),
+            "trials": int(trials), "fuse_steps": int(fuse_steps), "links": summarize(results),
             "noise_std": np.atleast_1d(noise_std).tolist(),
             "false_alarms_per_10k_steps": 1e4 * alarms / steps if steps else float("nan"),
             "free_motion_steps": steps,

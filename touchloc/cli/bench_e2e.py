@@ -8,8 +8,8 @@ from pathlib import Path
 
 from touchloc.cli._common import UsageError, nonnegative_int, positive_int, write_text
 
-HELP = ("simulated collisions localized at detection from the sensed τ̂, per touched link, "
-        "and false alarms in free motion")
+HELP = ("simulated collisions localized at detection from the sensed τ̂ and fused over the "
+        "rest of the contact, per touched link, and false alarms in free motion")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,6 +27,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--surface", default="visual", choices=("visual", "collision"),
                    help="localization surface")
     p.add_argument("--strategy", default=None, help="localizer strategy (default: its own)")
+    p.add_argument("--fuse-steps", type=nonnegative_int, default=200,
+                   help="after the detection the press goes on: fuse (loc.update after "
+                        "loc.reset()) each control step's reading while the detector fires "
+                        "and the arm touches the sphere, at most this many (1 ms steps; 0: "
+                        "no fusion), and score the last fused estimate against the contact "
+                        "at that step")
     p.add_argument("--json", type=Path, default=None, help="write per-link results as JSON here")
 
 
@@ -42,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
           f"{args.trials} trials per link, seed {args.seed}", flush=True)
     links = None if args.links is None else tuple(args.links)
     res = e2e.run(args.robot, links, args.trials, args.seed, args.sensor, args.surface,
-                  args.strategy, free_steps=args.free_steps)
+                  args.strategy, free_steps=args.free_steps, fuse_steps=args.fuse_steps)
     print("\n localized at detection")
     print(f" {'touched link':14s} {'trials':>6s} {'right link %':>12s} {'median err mm':>13s}"
           f" {'p90 err mm':>10s} {'detected %':>10s} {'in region %':>11s}")
@@ -56,6 +62,17 @@ def run(args: argparse.Namespace) -> int:
         print(f" {link:14s} {r['trials']:6.0f} {r['right_link_pct']:12.1f} "
               f"{r['err_mm_median']:13.1f} {r['err_mm_p90']:10.1f} {r['detected_pct']:10.1f}"
               f" {r['in_region_pct']:11.1f}")
+    if args.fuse_steps > 0:
+        print("\n fused over the contact (loc.update from the detection on, while the detector "
+              f"fires and the arm touches, at most {args.fuse_steps} steps), at its end")
+        print(f" {'touched link':14s} {'trials':>6s} {'right link %':>12s} "
+              f"{'median err mm':>13s} {'p90 err mm':>10s} {'samples':>7s} {'steps':>6s}")
+        for link, r in res["links"].items():
+            if "fused_right_link_pct" not in r:
+                continue
+            print(f" {link:14s} {r['trials']:6.0f} {r['fused_right_link_pct']:12.1f} "
+                  f"{r['fused_err_mm_median']:13.1f} {r['fused_err_mm_p90']:10.1f} "
+                  f"{r['fused_samples_median']:7.0f} {r['fused_steps_median']:6.0f}")
     print(f"\n detection delay (median): {res['detection_delay_ms_median']:.1f} ms; "
           f"alarms before contact: {res['early_alarm_pct']:.1f} % of trials")
     print(f" false alarms in free motion: {res['false_alarms_per_10k_steps']:.2f} per 10k steps "
@@ -63,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     sigma = ", ".join(f"{x:.3f}" for x in res["noise_std"])
     print(f" noise_std the detector assumes (N·m per joint): {sigma}")
     if args.json:
-        keys = ("robot", "sensor", "seed", "trials", "links", "false_alarms_per_10k_steps",
+        keys = ("robot", "sensor", "seed", "trials", "fuse_steps", "links",
+                "false_alarms_per_10k_steps",
                 "free_motion_steps", "detection_delay_ms_median", "early_alarm_pct",
                 "noise_std")
         write_text(args.json, json.dumps({k: res[k] for k in keys}, indent=2))
