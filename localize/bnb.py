@@ -98,6 +98,18 @@ class Scratch(NamedTuple):
     nact: np.ndarray
 
 
+class Samples(NamedTuple):
+    """The reduced problems of S samples (q, τ) of one contact, stacked (S, nb bodies), that a
+    fused search adds up (docs/DESIGN.md §3.15): Mr (S, nb, 6, 6), t (S, nb, 6), perp2
+    (S, nb), rank (S, nb) int64, as :class:`~touchloc.localize.columns.Problem` holds one
+    sample's. A single-shot search is the stack of one."""
+
+    Mr: np.ndarray
+    t: np.ndarray
+    perp2: np.ndarray
+    rank: np.ndarray
+
+
 @njit(cache=True)
 def node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, act, nact, An, x,
              norms, res, w, pas, blk, idx, Lm, y, z):
@@ -174,9 +186,42 @@ def guess_node(pact, pk, pcorn, pdirs, pndir, ccorn, cdirs, cndir, out):
 
 @njit(cache=True)
 def branch_and_bound(Pr, nodes, roots, lim, scr):
+    """:func:`fused_branch_and_bound` of the one sample of ``Pr`` (a single-shot query)."""
+    nb = Pr.Mr.shape[0]
+    N = scr.act.shape[0]
+    sm = Samples(Pr.Mr.reshape((1, nb, 6, 6)), Pr.t.reshape((1, nb, 6)),
+                 Pr.perp2.reshape((1, nb)), Pr.rank.reshape((1, nb)))
+    fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, scr.act.reshape((1, N, 6)),
+                           scr.nact.reshape((1, N)))
+
+
+@njit(cache=True)
+def _key(sm, b, corners, ndirs, ndir, soft, quant, act, nact, nd, guess, An, x, norms, res,
+         w, pas, blk, idx, Lm, y, z):
+    """A node's fused bound: the sum over samples of their :func:`node_key` (each a lower
+    bound of its sample's residual on every face of the node, so the sum bounds their sum);
+    each sample's passive columns in ``act[s, nd]``, guessed ``guess[s]`` of them. Returns
+    (key, solves)."""
+    key = 0.0
+    solves = 0
+    for s in range(sm.Mr.shape[0]):
+        v, nact[s, nd] = node_key(sm.Mr[s], sm.t[s], sm.perp2[s], sm.rank[s], b, corners,
+                                  ndirs, ndir, soft, quant, act[s, nd], guess[s], An, x, norms,
+                                  res, w, pas, blk, idx, Lm, y, z)
+        key += v
+        if sm.rank[s, b] > 0:
+            solves += 1
+    return key, solves
+
+
+@njit(cache=True)
+def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
     """Best-first branch and bound over the global node and face arrays, in two phases.
 
-    Pr the query's :class:`~touchloc.localize.columns.Problem`; nodes the trees
+    Pr the query's :class:`~touchloc.localize.columns.Problem` (its faces; its maps are
+    unused: those of the samples ``sm`` (:class:`Samples`) are fitted, a face's key the sum of
+    its samples' residuals, its coefficients in ``pool_beta`` those of the last sample);
+    act (S, N, 6) / nact (S, N) the samples' warm starts; nodes the trees
     (:class:`Nodes`); roots (k,) root nodes to search (any subset of bodies); lim the run's
     :class:`Limits`; scr its buffers (:class:`Scratch`), results in ``scr.counters``.
 
@@ -203,10 +248,11 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     counters[0..7] ← emitted, heap size left, nodes expanded, NNLS solves, status, cells,
     certified region faces emitted, solves of the exact phase.
 
-    act (N, 6) / nact (N,) scratch: each solved node's final passive columns, the warm start
-    of its children's solves (same optima, fewer Lawson–Hanson iterations).
+    act / nact: each solved node's final passive columns per sample, the warm start of its
+    children's solves (same optima, fewer Lawson–Hanson iterations).
     """
-    Mr, t, perp2, rank = Pr.Mr, Pr.t, Pr.perp2, Pr.rank
+    Mr, t, perp2, rank = sm.Mr, sm.t, sm.perp2, sm.rank
+    S = Mr.shape[0]
     face_body, tri, dirs, nrm, kappa = Pr.face_body, Pr.tri, Pr.dirs, Pr.nrm, Pr.kappa
     start, end, child, depth = nodes.start, nodes.end, nodes.child, nodes.depth
     corners, ndirs, ndir, diag = nodes.corners, nodes.ndirs, nodes.ndir, nodes.diag
@@ -216,7 +262,7 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     region_solves, family_solves = lim.region_solves, lim.family_solves
     hk, hd, hi, emit, cells, cell_key = scr.hk, scr.hd, scr.hi, scr.emit, scr.cells, scr.cell_key
     pool_face, pool_r2, pool_beta = scr.pool_face, scr.pool_r2, scr.pool_beta
-    counters, act, nact = scr.counters, scr.act, scr.nact
+    counters = scr.counters
     m = dirs.shape[1]
     soft = kappa > 0.0
     ncol_face = 3 * m * (2 if soft else 1)
@@ -225,6 +271,7 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     family_best = 0
     An, norms, res, w, pas, blk, idx, Lm, y, z = nnls_scratch(6, ncol)
     x = np.zeros(ncol)
+    guess = np.zeros(S, dtype=np.int64)
     H = hk.shape[0]
     P = pool_r2.shape[0]
     E = emit.shape[0]
@@ -245,11 +292,11 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     for i in range(roots.shape[0]):
         nd = roots[i]
         b = face_body[start[nd]]
-        key, nact[nd] = node_key(Mr, t, perp2, rank, b, corners[nd], ndirs[nd], ndir[nd], soft,
-                                 quant, act[nd], 0, An, x, norms, res, w, pas, blk, idx, Lm,
-                                 y, z)
-        if rank[b] > 0:
-            solves += 1
+        for s in range(S):
+            guess[s] = 0
+        key, ns = _key(sm, b, corners[nd], ndirs[nd], ndir[nd], soft, quant, act, nact, nd,
+                       guess, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+        solves += ns
         size = push(hk, hd, hi, size, key, depth[nd], nd)
     while size > 0:
         key = hk[0]
@@ -278,7 +325,11 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
             if n_emit == 1:
                 best = key
                 solves_first = solves
-                if rank[face_body[pool_face[slot]]] < tie_rank:
+                bf = face_body[pool_face[slot]]
+                rmax = 0
+                for s in range(S):
+                    rmax = max(rmax, rank[s, bf])
+                if rmax < tie_rank:
                     tie_cap = k_min
                     family_best = 1
             if key <= region_thr:
@@ -297,7 +348,6 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
             continue
         # body of a node: that of its first face
         b = face_body[start[nd]]
-        r = rank[b]
         expanded += 1
         c0 = child[nd, 0]
         if c0 < 0:
@@ -305,16 +355,20 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
                 status = BUDGET
                 break
             for g in range(start[nd], end[nd]):
-                if r == 0:
-                    val = perp2[b]
-                    for j in range(ncol_face):
-                        pool_beta[n_pool, j] = 0.0
-                else:
-                    face_cols(Mr[b], 6, tri[g], dirs[g], nrm[g], kappa, An)
-                    # cold, as brute force: the same columns, the same bits
-                    val = nnls_inplace6(An, ncol_face, t[b], pool_beta[n_pool], norms, res,
-                                       w, pas, blk, idx, Lm, y, z) + perp2[b]
-                    solves += 1
+                val = 0.0
+                for s in range(S):
+                    # the last sample's coefficients are kept (its points are reported)
+                    xs = pool_beta[n_pool] if s == S - 1 else x
+                    if rank[s, b] == 0:
+                        val += perp2[s, b]
+                        for j in range(ncol_face):
+                            xs[j] = 0.0
+                    else:
+                        face_cols(Mr[s, b], 6, tri[g], dirs[g], nrm[g], kappa, An)
+                        # cold, as brute force: the same columns, the same bits
+                        val += nnls_inplace6(An, ncol_face, t[s, b], xs, norms, res, w, pas,
+                                             blk, idx, Lm, y, z) + perp2[s, b]
+                        solves += 1
                 pool_face[n_pool] = g
                 pool_r2[n_pool] = val
                 size = push(hk, hd, hi, size, val, FACE_DEPTH, -(n_pool + 1))
@@ -325,13 +379,13 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
                 break
             for c in range(2):
                 ch = child[nd, c]
-                ng = guess_node(act[nd], nact[nd], corners[nd], ndirs[nd], ndir[nd],
-                                 corners[ch], ndirs[ch], ndir[ch], act[ch])
-                val, nact[ch] = node_key(Mr, t, perp2, rank, b, corners[ch], ndirs[ch], ndir[ch],
-                                         soft, quant, act[ch], ng, An, x, norms, res, w,
-                                         pas, blk, idx, Lm, y, z)
-                if r > 0:
-                    solves += 1
+                for s in range(S):
+                    guess[s] = guess_node(act[s, nd], nact[s, nd], corners[nd], ndirs[nd],
+                                          ndir[nd], corners[ch], ndirs[ch], ndir[ch],
+                                          act[s, ch])
+                val, ns = _key(sm, b, corners[ch], ndirs[ch], ndir[ch], soft, quant, act, nact,
+                               ch, guess, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+                solves += ns
                 # a child's bound can only tighten its parent's: keep the larger (rounding)
                 if val < key:
                     val = key
