@@ -130,3 +130,15 @@ def test_stream_moves_the_arm_with_the_contact_fixed_on_the_body():
     noise = np.concatenate(noise)
     assert 0.045 < noise.std() < 0.055  # fresh noise of sigma on every sample and joint
     assert len(np.unique(noise.round(12))) == noise.size
+
+
+def test_link_lengths_of_the_planar_arm_are_its_unit_links():
+    """meshes/planar/GEOMETRY.md: each link runs from its joint at x = 0 to the next at x = 1."""
+    from touchloc.localize import RobotModel
+    from touchloc.meshes import urdf_path
+
+    model = RobotModel.from_urdf(urdf_path("planar"), surface="visual")
+    lengths = bench_mesh.link_lengths(model)
+    assert set(lengths) == {"link1", "link2", "link3"}
+    for link, length in lengths.items():
+        assert abs(length - 1.0) < 1e-9, (link, length)

@@ -136,6 +136,8 @@ MISUSE = {
     "bench-mesh-stream": (["bench", "mesh", "--stream", "-1"], "--stream", "at least 0"),
     "bench-mesh-stream-motion": (["bench", "mesh", "--stream-motion", "0.1", "0.02"],
                                  "stream_motion", "0 <= lo <= hi"),
+    "bench-mesh-robot-options": (["bench", "mesh", "--robot", "kuka", "--robot-options"],
+                                 "robot_options needs a robot.yaml", "'kuka'"),
     "bench-env-id": (["bench", "env", "--env", "Panda", "--json", "x.json"], "unknown env id",
                      "touchloc/PandaRecovery-v0"),
     "bench-env-steps": (["bench", "env", "--steps", "0"], "--steps", "at least 1"),

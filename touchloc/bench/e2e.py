@@ -142,7 +142,7 @@ def press_trial(
                 now = contacts(arm)
                 if not (r.detected and now) or n_fed >= fuse_steps:
                     break
-                fused = localizer.update(arm.q, r.tau)
+                fused = localizer.update(arm.q, r.tau, force=True)
                 end_pts, n_fed = now, n_fed + 1
                 continue
             tau_hat = r.tau
@@ -161,7 +161,7 @@ def press_trial(
                         if not pts or fuse_steps == 0:
                             break
                         localizer.reset()
-                        fused = localizer.update(q, tau_hat)
+                        fused = localizer.update(q, tau_hat, force=True)
                         end_pts, n_fed = pts, 1
         if at == "press" or not pts:
             pts = contacts(arm)

@@ -84,6 +84,9 @@ class MeshBench:
     select: str | None = None  #: the localizer's link choice (None: its own)
     interleave: bool = False  #: time the strategies interleaved per trial
     passes: int = 3  #: timing passes of the hierarchical search over the same trials
+    #: build the model with the robot.yaml's localizer options ``in_plane`` and ``edges``
+    #: (the planar arm: in-plane faces only, edge fans), as the recovery envs do
+    robot_options: bool = False
     plot: str | Path | None = "bench_mesh_cdf.png"  #: PNG of the error CDF (None: none)
 
     def __post_init__(self) -> None:
@@ -96,6 +99,9 @@ class MeshBench:
             raise ValueError(f"unknown strategies {bad}; choose from {list(STRATS)}")
         if int(self.trials) < 1 or int(self.passes) < 1 or not self.noise:
             raise ValueError("trials and passes must be at least 1, and noise non-empty")
+        if self.robot_options and not _has_spec(self.robot):
+            raise ValueError(f"robot_options needs a robot.yaml (a shipped robot or its path), "
+                             f"got {self.robot!r}")
         if int(self.stream) < 0:
             raise ValueError(f"stream must be >= 0 samples, got {self.stream}")
         lo, hi = (float(x) for x in self.stream_motion)
@@ -226,7 +232,11 @@ def run(cfg: MeshBench) -> dict:
     from tqdm import tqdm
 
     path = robot_path(cfg.robot)
-    model = RobotModel.from_urdf(path, surface=cfg.surface)
+    opts = {}
+    if cfg.robot_options:
+        spec = load_robot(cfg.robot).localizer
+        opts = dict(in_plane=spec.in_plane, edges=spec.edges)
+    model = RobotModel.from_urdf(path, surface=cfg.surface, **opts)
     t0 = time.perf_counter()
     locs = {}
     kw = {"select": cfg.select} if cfg.select else {}
@@ -234,6 +244,7 @@ def run(cfg: MeshBench) -> dict:
         locs[s] = Localizer(model, friction=0.5, noise_std=cfg.noise[0], strategy=s, **kw)
     ref = next(iter(locs.values()))
     info = {"urdf": str(path), "faces": int(model.n_faces), "joints": int(model.n_joints),
+            "options": opts,
             "preparation_s": time.perf_counter() - t0,
             "dropped_buried": ref.index.dropped_buried}
     rows = []
@@ -382,13 +393,13 @@ def retime(loc: Localizer, trials: list, rows: list[dict], passes: int, desc: st
 
 
 def link_lengths(model: RobotModel) -> dict[str, float]:
-    """Length (m) of each link with a surface: the extent of its mesh's vertices along their
-    principal axis (the direction they spread most: along the arm for an elongated link; the
-    planar arm's links: 1.0)."""
+    """Length (m) of each link with a surface: the extent of its mesh's vertices (each once)
+    along their principal axis (the direction they spread most: along the arm for an
+    elongated link; the planar arm's links: 1.0)."""
     out = {}
     for b in model.bodies:
         for j, lk in enumerate(b.links):
-            V = b.triangles[b.face_link == j].reshape(-1, 3)
+            V = np.unique(b.triangles[b.face_link == j].reshape(-1, 3), axis=0)
             if not len(V):
                 continue
             C = V - V.mean(axis=0)
@@ -428,36 +439,38 @@ def stream_contact(model: RobotModel, c: dict, body_index: int, k: int, sigma: f
 
 
 def play_stream(loc: Localizer, st: dict) -> tuple:
-    """Feed stream ``st`` (:func:`stream_contact`) through ``loc.update`` after
-    ``loc.reset()`` (and reset after). Returns the last estimate, per update wall and CPU
-    ms (k,) and NNLS solves (k,), the samples it fuses (indices into the stream: the
-    fusion's documented rule replayed, checked against ``est.n_samples``; else its last
-    ``n_samples``) and the number of restarts."""
+    """Feed stream ``st`` (:func:`stream_contact`) through ``loc.update(..., force=True)``
+    after ``loc.reset()`` (and reset after). Returns the last estimate, per update wall and
+    CPU ms (k,) and NNLS solves (k,), the samples it fuses (indices into the stream: the
+    fusion's rule replayed, checked against ``est.n_samples``, else its last ``n_samples``)
+    and the number of restarts."""
     Q, T = st["q"], st["tau"]
     k = len(Q)
     ms, cpu, sol = np.zeros(k), np.zeros(k), np.zeros(k)
     move = float(getattr(loc, "fusion_move", 0.005))
     window = int(getattr(loc, "fusion_window", 10))
-    kept: list[int] = []
+    # the fusion's window: per slot, the sample it holds and the one that opened it (a
+    # sample within fusion_move of the last slot's opening configuration replaces it)
+    held: list[int] = []
+    opened: list[int] = []
     restarts = 0
     loc.reset()
     for i in range(k):
         t, tc = time.perf_counter(), time.process_time()
-        est = loc.update(Q[i], T[i])
+        est = loc.update(Q[i], T[i], force=True)
         ms[i] = 1e3 * (time.perf_counter() - t)
         cpu[i] = 1e3 * (time.process_time() - tc)
         sol[i] = est.stats.get("nnls_solves", float("nan"))
+        if held and np.abs(Q[i] - Q[opened[-1]]).max() < move:
+            held[-1] = i
+        else:
+            held, opened = [*held, i][-window:], [*opened, i][-window:]
         if est.stats.get("restarted", 0.0):
             restarts += 1
-            kept = [i]
-        elif kept and np.abs(Q[i] - Q[kept[-1]]).max() < move:
-            kept[-1] = i
-        else:
-            kept = [*kept, i][-window:]
+            held, opened = held[-1:], opened[-1:]
     loc.reset()
     n_s = int(getattr(est, "n_samples", 1))
-    if len(kept) != n_s:
-        kept = list(range(k - n_s, k))
+    kept = held if len(held) == n_s else list(range(k - n_s, k))
     return est, ms, cpu, sol, kept, restarts
 
 

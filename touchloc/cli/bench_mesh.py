@@ -56,6 +56,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "passes (the machine's interference removed, caches as cold as "
                              "in the first pass); a fixed compiled workload timed beside "
                              "every query shows that interference (1: first pass only)")
+    parser.add_argument("--robot-options", action="store_true",
+                        help="build the model with the robot.yaml's localizer options in_plane "
+                             "and edges, as the recovery envs do (the planar arm: only faces "
+                             "facing within 30 deg of its plane, and edge fans); contacts are "
+                             "then drawn on those faces")
     parser.add_argument("--json", type=Path, default=None, help="write the results here")
     parser.add_argument("--plot", type=Path, default=Path("bench_mesh_cdf.png"),
                         help="PNG of the position error's distribution per link")
@@ -70,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         scaling=args.scaling, scaling_sizes=tuple(args.scaling_sizes),
         scaling_brute=args.scaling_brute, stream=args.stream,
         stream_motion=tuple(args.stream_motion), select=args.select,
-        interleave=args.interleave, passes=args.passes, plot=args.plot)
+        interleave=args.interleave, passes=args.passes, robot_options=args.robot_options,
+        plot=args.plot)
     path = mesh.robot_path(cfg.robot)
     print(f"touchloc bench mesh: robot {cfg.robot} ({path}), surface {cfg.surface}, "
           f"seed {cfg.seed}, trials {cfg.trials}, noise {list(cfg.noise)}", flush=True)
@@ -87,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
 def print_report(res: dict, control_ms: float) -> None:
     m = res["model"]
+    if m.get("options"):
+        print(f"  model options (robot.yaml localizer): {m['options']}")
     print(f"  {m['faces']} faces, {m['joints']} joints; preparation (trees/hygiene, cached on "
           f"disk) {m['preparation_s']:.1f} s; dropped buried faces: {m['dropped_buried']}")
     for sigma, by in res["by_noise"].items():
