@@ -441,12 +441,12 @@ def stream_contact(model: RobotModel, c: dict, body_index: int, k: int, sigma: f
 def play_stream(loc: Localizer, st: dict) -> tuple:
     """Feed stream ``st`` (:func:`stream_contact`) through ``loc.update(..., force=True)``
     after ``loc.reset()`` (and reset after). Returns the last estimate, per update wall and
-    CPU ms (k,) and NNLS solves (k,), the samples it fuses (indices into the stream: the
-    fusion's rule replayed, checked against ``est.n_samples``, else its last ``n_samples``)
-    and the number of restarts."""
+    CPU ms (k,), NNLS solves (k,) and samples fused (k,), the samples the last one fuses
+    (indices into the stream: the fusion's rule replayed, checked against ``est.n_samples``,
+    else its last ``n_samples``) and the number of restarts."""
     Q, T = st["q"], st["tau"]
     k = len(Q)
-    ms, cpu, sol = np.zeros(k), np.zeros(k), np.zeros(k)
+    ms, cpu, sol, ns = np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k, dtype=np.int64)
     move = float(getattr(loc, "fusion_move", 0.005))
     window = int(getattr(loc, "fusion_window", 10))
     # the fusion's window: per slot, the sample it holds and the one that opened it (a
@@ -461,6 +461,7 @@ def play_stream(loc: Localizer, st: dict) -> tuple:
         ms[i] = 1e3 * (time.perf_counter() - t)
         cpu[i] = 1e3 * (time.process_time() - tc)
         sol[i] = est.stats.get("nnls_solves", float("nan"))
+        ns[i] = getattr(est, "n_samples", 1)
         if held and np.abs(Q[i] - Q[opened[-1]]).max() < move:
             held[-1] = i
         else:
@@ -471,7 +472,7 @@ def play_stream(loc: Localizer, st: dict) -> tuple:
     loc.reset()
     n_s = int(getattr(est, "n_samples", 1))
     kept = held if len(held) == n_s else list(range(k - n_s, k))
-    return est, ms, cpu, sol, kept, restarts
+    return est, ms, cpu, sol, ns, kept, restarts
 
 
 def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int,
@@ -482,7 +483,7 @@ def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int
     sample, its lost-beyond-ranking test against the fused truth floor (the particle
     filter's residual is the last sample's: against that sample's floor), and the cost
     per update."""
-    est, ms, cpu, sol, kept, restarts = play_stream(loc, st)
+    est, ms, cpu, sol, ns, kept, restarts = play_stream(loc, st)
     model = loc.model
     if strategy == "particle":
         kept = [len(st["q"]) - 1]
@@ -500,6 +501,7 @@ def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int
                 certified=est.stats.get("refine_certified", float("nan")),
                 ms_min=float(ms.mean()), cpu_min=float(cpu.mean()), control=float("nan"),
                 upd_ms=ms, upd_cpu=cpu, upd_cpu_min=cpu.copy(), upd_solves=sol,
+                upd_ns=ns,
                 n_samples=int(getattr(est, "n_samples", 1)), restarts=restarts,
                 motion=st["motion"])
 
@@ -526,7 +528,15 @@ def _timing(R: list[dict]) -> dict:
     k_ms, k_cpu, k_sol, k_best = (("upd_ms", "upd_cpu", "upd_solves", "upd_cpu_min")
                                   if per_update else ("ms", "cpu", "solves", "cpu_min"))
     ms, cpu, sol, best = (np.hstack([r[k] for r in R]) for k in (k_ms, k_cpu, k_sol, k_best))
-    extra = {"updates": int(len(cpu))} if per_update else {}
+    extra = {}
+    if per_update:
+        ns = np.hstack([r["upd_ns"] for r in R])
+        full = best[ns == ns.max()]
+        # the updates that fused the most samples (the window full, on long enough streams)
+        extra = dict(updates=int(len(cpu)), most_samples=int(ns.max()),
+                     most_samples_updates=int(len(full)),
+                     most_samples_cpu_ms_best_median=float(np.median(full)),
+                     most_samples_cpu_ms_best_p99=float(np.percentile(full, 99)))
     return extra | dict(latency_ms_median=float(np.median(ms)),
                 latency_ms_p99=float(np.percentile(ms, 99)),
                 cpu_ms_median=float(np.median(cpu)), cpu_ms_p99=float(np.percentile(cpu, 99)),

@@ -142,6 +142,11 @@ def print_report(res: dict, control_ms: float) -> None:
         print(line(s, d))
         for sigma, t in d.get("by_noise", {}).items():
             print(line(f"  sigma {sigma:<9s}", t))
+        if "most_samples" in d:
+            print(f"  updates fusing {d['most_samples']} samples (the most): "
+                  f"{d['most_samples_updates']} of {d['updates']}, best CPU median "
+                  f"{d['most_samples_cpu_ms_best_median']:.2f} ms, p99 "
+                  f"{d['most_samples_cpu_ms_best_p99']:.2f} ms")
         if "control_n" in d:
             print(f"  control: {control_ms:g} ms of fixed work timed after each query: CPU "
                   f"median {d['control_cpu_ms_median']:.2f} ms, p99 "
