@@ -102,38 +102,54 @@ class Samples(NamedTuple):
     """The reduced problems of S samples (q, τ) of one contact, stacked (S, nb bodies), that a
     fused search adds up (docs/DESIGN.md §3.15): Mr (S, nb, 6, 6), t (S, nb, 6), perp2
     (S, nb), rank (S, nb) int64, as :class:`~touchloc.localize.columns.Problem` holds one
-    sample's. A single-shot search is the stack of one."""
+    sample's; body_rank (nb,) int64 the rank of each body's samples together (what decides
+    whether its exact fits form a family). A single-shot search is the stack of one."""
 
     Mr: np.ndarray
     t: np.ndarray
     perp2: np.ndarray
     rank: np.ndarray
+    body_rank: np.ndarray
+
+
+@njit(cache=True)
+def node_raw(Mr, t, rank, b, corners, ndirs, ndir, soft, act, nact, An, x, norms, res, w, pas,
+             blk, idx, Lm, y, z):
+    """The NNLS part of a node's bound (its bounding cone's fit of body ``b``, lowered by a
+    margin for a solve stopped short of the optimum by nearly dependent columns, ≲ 1e-10 of
+    ||t||² measured: a bound must never exceed the true projection distance); 0 for a body
+    the joints do not move. ``act[:nact]``: guessed passive columns (warm start,
+    :func:`nnls.nnls_warm`), overwritten by the final ones. Returns (value, final nact)."""
+    r = rank[b]
+    if r == 0:
+        return 0.0, 0
+    nc = node_cols(Mr[b], 6, corners, ndirs, ndir, soft, An)
+    v, k = nnls_warm6(An, nc, t[b], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
+    tt = 0.0
+    for i in range(r):
+        tt += t[b, i] * t[b, i]
+    return max(v - 1e-9 * tt, 0.0), k
+
+
+@njit(cache=True)
+def quantize(v, quant):
+    """``v`` rounded *down* to a multiple of ``quant`` (> 0; 0: unchanged): still a lower
+    bound, and nodes that all fit exactly (families of ties on links with few joints) get
+    bit-equal keys, so that the deeper-first tie rule dives instead of sweeping the whole
+    family level by level in the order of rounding noise."""
+    if quant > 0.0:
+        return np.floor(v / quant) * quant
+    return v
 
 
 @njit(cache=True)
 def node_key(Mr, t, perp2, rank, b, corners, ndirs, ndir, soft, quant, act, nact, An, x,
              norms, res, w, pas, blk, idx, Lm, y, z):
-    """A node's bound, its NNLS part rounded *down* to a multiple of ``quant`` (> 0): still a
-    lower bound, and nodes that all fit exactly (families of ties on links with few joints)
-    get bit-equal keys, so that the deeper-first tie rule dives instead of sweeping the whole
-    family level by level in the order of rounding noise.
-
-    ``act[:nact]``: guessed passive columns (warm start, :func:`nnls.nnls_warm`),
-    overwritten by the final ones. Returns (key, final nact)."""
-    r = rank[b]
-    if r == 0:
-        return perp2[b], 0
-    nc = node_cols(Mr[b], 6, corners, ndirs, ndir, soft, An)
-    v, k = nnls_warm6(An, nc, t[b], x, norms, res, w, pas, blk, idx, Lm, y, z, act, nact)
-    # margin for a solve stopped short of the optimum by nearly dependent columns (≲ 1e-10
-    # of ||t||² measured): a bound must never exceed the true projection distance
-    tt = 0.0
-    for i in range(r):
-        tt += t[b, i] * t[b, i]
-    v = max(v - 1e-9 * tt, 0.0)
-    if quant > 0.0:
-        v = np.floor(v / quant) * quant
-    return v + perp2[b], k
+    """A node's bound in one sample: :func:`node_raw` quantized (:func:`quantize`) plus the
+    body's ||τ⊥||². Returns (key, final nact)."""
+    v, k = node_raw(Mr, t, rank, b, corners, ndirs, ndir, soft, act, nact, An, x, norms, res,
+                    w, pas, blk, idx, Lm, y, z)
+    return quantize(v, quant) + perp2[b], k
 
 
 @njit(cache=True)
@@ -190,38 +206,61 @@ def branch_and_bound(Pr, nodes, roots, lim, scr):
     nb = Pr.Mr.shape[0]
     N = scr.act.shape[0]
     sm = Samples(Pr.Mr.reshape((1, nb, 6, 6)), Pr.t.reshape((1, nb, 6)),
-                 Pr.perp2.reshape((1, nb)), Pr.rank.reshape((1, nb)))
-    fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, scr.act.reshape((1, N, 6)),
-                           scr.nact.reshape((1, N)))
+                 Pr.perp2.reshape((1, nb)), Pr.rank.reshape((1, nb)), Pr.rank)
+    none = np.empty((1, 1))
+    fused_branch_and_bound(Pr, sm, np.zeros(1, dtype=np.int64), nodes, roots, lim, scr,
+                           scr.act.reshape((1, N, 6)), scr.nact.reshape((1, N)), False, none,
+                           none)
 
 
 @njit(cache=True)
-def _key(sm, b, corners, ndirs, ndir, soft, quant, act, nact, nd, guess, An, x, norms, res,
-         w, pas, blk, idx, Lm, y, z):
-    """A node's fused bound: the sum over samples of their :func:`node_key` (each a lower
-    bound of its sample's residual on every face of the node, so the sum bounds their sum);
-    each sample's passive columns in ``act[s, nd]``, guessed ``guess[s]`` of them. Returns
-    (key, solves)."""
-    key = 0.0
+def _key(sm, live, b, nd, parent, corners, ndirs, ndir, soft, quant, act, nact, cached, memo,
+         An, x, norms, res, w, pas, blk, idx, Lm, y, z):
+    """A node's fused bound: the sum over the ``live`` samples of their bounds (each a lower
+    bound of its sample's residual on every face of the node, so the sum bounds their sum),
+    quantized (:func:`quantize`), plus their ||τ⊥||². Each sample's warm start is guessed
+    from the ``parent``'s passive columns (-1: a root); with ``cached``, the bounds of every
+    sample but the last are read from / kept in ``memo`` (W, N) (NaN: not solved yet).
+    Returns (key, solves)."""
+    raw = 0.0
+    p2 = 0.0
     solves = 0
-    for s in range(sm.Mr.shape[0]):
-        v, nact[s, nd] = node_key(sm.Mr[s], sm.t[s], sm.perp2[s], sm.rank[s], b, corners,
-                                  ndirs, ndir, soft, quant, act[s, nd], guess[s], An, x, norms,
-                                  res, w, pas, blk, idx, Lm, y, z)
-        key += v
-        if sm.rank[s, b] > 0:
-            solves += 1
-    return key, solves
+    S = live.shape[0]
+    for i in range(S):
+        s = live[i]
+        p2 += sm.perp2[s, b]
+        if sm.rank[s, b] == 0:
+            continue
+        if cached and i < S - 1 and not np.isnan(memo[s, nd]):
+            raw += memo[s, nd]
+            continue
+        ng = 0
+        if parent >= 0:
+            ng = guess_node(act[s, parent], nact[s, parent], corners[parent], ndirs[parent],
+                            ndir[parent], corners[nd], ndirs[nd], ndir[nd], act[s, nd])
+        v, nact[s, nd] = node_raw(sm.Mr[s], sm.t[s], sm.rank[s], b, corners[nd], ndirs[nd],
+                                  ndir[nd], soft, act[s, nd], ng, An, x, norms, res, w, pas,
+                                  blk, idx, Lm, y, z)
+        solves += 1
+        if cached:
+            memo[s, nd] = v
+        raw += v
+    return quantize(raw, quant) + p2, solves
 
 
 @njit(cache=True)
-def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
+def fused_branch_and_bound(Pr, sm, live, nodes, roots, lim, scr, act, nact, cached, memo_node,
+                           memo_face):
     """Best-first branch and bound over the global node and face arrays, in two phases.
 
     Pr the query's :class:`~touchloc.localize.columns.Problem` (its faces; its maps are
-    unused: those of the samples ``sm`` (:class:`Samples`) are fitted, a face's key the sum of
-    its samples' residuals, its coefficients in ``pool_beta`` those of the last sample);
-    act (S, N, 6) / nact (S, N) the samples' warm starts; nodes the trees
+    unused: those of the samples ``sm`` (:class:`Samples`, W slots) whose slots ``live`` (S,)
+    lists, oldest first, are fitted; a face's key is the sum of its samples' residuals, its
+    coefficients in ``pool_beta`` those of the last sample); act (W, N, 6) / nact (W, N) the
+    samples' warm starts; with ``cached``, the bounds (memo_node (W, N)) and residuals
+    (memo_face (W, F)) of every sample but the last are kept across runs (NaN: not solved
+    yet; the caller clears a slot's when it takes a new sample: a contact's search then
+    solves about one sample per node, not S); nodes the trees
     (:class:`Nodes`); roots (k,) root nodes to search (any subset of bodies); lim the run's
     :class:`Limits`; scr its buffers (:class:`Scratch`), results in ``scr.counters``.
 
@@ -252,7 +291,7 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
     children's solves (same optima, fewer Lawson–Hanson iterations).
     """
     Mr, t, perp2, rank = sm.Mr, sm.t, sm.perp2, sm.rank
-    S = Mr.shape[0]
+    S = live.shape[0]
     face_body, tri, dirs, nrm, kappa = Pr.face_body, Pr.tri, Pr.dirs, Pr.nrm, Pr.kappa
     start, end, child, depth = nodes.start, nodes.end, nodes.child, nodes.depth
     corners, ndirs, ndir, diag = nodes.corners, nodes.ndirs, nodes.ndir, nodes.diag
@@ -271,7 +310,6 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
     family_best = 0
     An, norms, res, w, pas, blk, idx, Lm, y, z = nnls_scratch(6, ncol)
     x = np.zeros(ncol)
-    guess = np.zeros(S, dtype=np.int64)
     H = hk.shape[0]
     P = pool_r2.shape[0]
     E = emit.shape[0]
@@ -292,10 +330,8 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
     for i in range(roots.shape[0]):
         nd = roots[i]
         b = face_body[start[nd]]
-        for s in range(S):
-            guess[s] = 0
-        key, ns = _key(sm, b, corners[nd], ndirs[nd], ndir[nd], soft, quant, act, nact, nd,
-                       guess, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+        key, ns = _key(sm, live, b, nd, -1, corners, ndirs, ndir, soft, quant, act, nact,
+                       cached, memo_node, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
         solves += ns
         size = push(hk, hd, hi, size, key, depth[nd], nd)
     while size > 0:
@@ -325,11 +361,7 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
             if n_emit == 1:
                 best = key
                 solves_first = solves
-                bf = face_body[pool_face[slot]]
-                rmax = 0
-                for s in range(S):
-                    rmax = max(rmax, rank[s, bf])
-                if rmax < tie_rank:
+                if sm.body_rank[face_body[pool_face[slot]]] < tie_rank:
                     tie_cap = k_min
                     family_best = 1
             if key <= region_thr:
@@ -356,19 +388,26 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
                 break
             for g in range(start[nd], end[nd]):
                 val = 0.0
-                for s in range(S):
+                for i in range(S):
+                    s = live[i]
+                    if cached and i < S - 1 and not np.isnan(memo_face[s, g]):
+                        val += memo_face[s, g]
+                        continue
                     # the last sample's coefficients are kept (its points are reported)
-                    xs = pool_beta[n_pool] if s == S - 1 else x
+                    xs = pool_beta[n_pool] if i == S - 1 else x
                     if rank[s, b] == 0:
-                        val += perp2[s, b]
+                        v = perp2[s, b]
                         for j in range(ncol_face):
                             xs[j] = 0.0
                     else:
                         face_cols(Mr[s, b], 6, tri[g], dirs[g], nrm[g], kappa, An)
                         # cold, as brute force: the same columns, the same bits
-                        val += nnls_inplace6(An, ncol_face, t[s, b], xs, norms, res, w, pas,
-                                             blk, idx, Lm, y, z) + perp2[s, b]
+                        v = nnls_inplace6(An, ncol_face, t[s, b], xs, norms, res, w, pas, blk,
+                                          idx, Lm, y, z) + perp2[s, b]
                         solves += 1
+                    if cached:
+                        memo_face[s, g] = v
+                    val += v
                 pool_face[n_pool] = g
                 pool_r2[n_pool] = val
                 size = push(hk, hd, hi, size, val, FACE_DEPTH, -(n_pool + 1))
@@ -379,12 +418,9 @@ def fused_branch_and_bound(Pr, sm, nodes, roots, lim, scr, act, nact):
                 break
             for c in range(2):
                 ch = child[nd, c]
-                for s in range(S):
-                    guess[s] = guess_node(act[s, nd], nact[s, nd], corners[nd], ndirs[nd],
-                                          ndir[nd], corners[ch], ndirs[ch], ndir[ch],
-                                          act[s, ch])
-                val, ns = _key(sm, b, corners[ch], ndirs[ch], ndir[ch], soft, quant, act, nact,
-                               ch, guess, An, x, norms, res, w, pas, blk, idx, Lm, y, z)
+                val, ns = _key(sm, live, b, ch, nd, corners, ndirs, ndir, soft, quant, act,
+                               nact, cached, memo_node, An, x, norms, res, w, pas, blk, idx,
+                               Lm, y, z)
                 solves += ns
                 # a child's bound can only tighten its parent's: keep the larger (rounding)
                 if val < key:

@@ -23,6 +23,7 @@ same rule in both searches: on Panda's visual meshes (40 % of link 5's area in f
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -32,8 +33,8 @@ import numpy as np
 from scipy.special import chdtrc
 from scipy.stats import chi2
 
-from touchloc.localize import bnb, facefit
-from touchloc.localize.bnb import Nodes, Scratch
+from touchloc.localize import bnb, facefit, fusion
+from touchloc.localize.bnb import Nodes, Samples, Scratch
 from touchloc.localize.bodymaps import body_maps, reduce_bodies
 from touchloc.localize.checks import as_vector
 from touchloc.localize.columns import Problem
@@ -60,6 +61,8 @@ TIE_RANK = 5
 #: hierarchical strategy too: its trees cost more than they prune (the planar arm's 24 faces,
 #: 0.76 ms against brute force's 0.68 ms, same run); the answer is the same certified one
 FLAT_FACES = 256
+#: barycentric step at which the fused shared-point search stops (:func:`fusion.fused_refine`)
+FUSED_MIN_STEP = 1e-3
 
 
 class Localizer:
@@ -108,6 +111,12 @@ class Localizer:
         certified best over every face.
     :param refine_iters: at most this many refinement rounds per face.
     :param refine_tol: stop refining a face when a round gains less (whitened, squared).
+    :param fusion_window: samples of one contact :meth:`update` fuses at most (the oldest
+        leaves first, so a contact that slides is followed).
+    :param fusion_move: rad; a sample whose q is within this (largest joint change) of the
+        last one kept adds little: it replaces that one instead of being added.
+    :param restart_rate: false-restart rate of :meth:`update`'s new-contact test (per sample,
+        on a contact that persists).
     """
 
     def __init__(
@@ -137,6 +146,9 @@ class Localizer:
         refine_iters: int = 6,
         refine_tol: float = 1e-6,
         warm_up: bool = True,
+        fusion_window: int = 10,
+        fusion_move: float = 0.005,
+        restart_rate: float = 1e-3,
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
@@ -153,6 +165,9 @@ class Localizer:
                              f"got {index_version!r}")
         if not (region_resolution >= 0 and region_budget >= 0 and family_budget >= 0):
             raise ValueError("region_resolution, region_budget and family_budget must be >= 0")
+        if not (int(fusion_window) >= 1 and fusion_move >= 0 and 0.0 < restart_rate < 1.0):
+            raise ValueError("fusion_window must be >= 1, fusion_move >= 0 and restart_rate "
+                             f"in (0, 1), got {fusion_window}, {fusion_move}, {restart_rate}")
         kind = contact or ("frictionless" if friction == 0 else "friction")
         self.model = model
         self.contact = ContactModel(kind=kind, mu=friction if friction else 0.5, edges=cone_edges,
@@ -179,6 +194,11 @@ class Localizer:
         self.max_region = int(max_region)
         self.detect_threshold = threshold(n, false_alarm_rate)
         self.region_threshold = float(chi2.ppf(confidence, n))
+        self.fusion_window = int(fusion_window)
+        self.fusion_move = float(fusion_move)
+        self.restart_rate = float(restart_rate)
+        #: the new-contact test's threshold (whitened, squared: χ²_n at 1 − restart_rate)
+        self.restart_threshold = float(chi2.isf(restart_rate, n))
         #: the hierarchical strategy searches this model face by face (:data:`FLAT_FACES`)
         self.flat = (strategy == "hierarchical" and index_version >= 4
                      and model.n_faces <= FLAT_FACES)
@@ -206,6 +226,19 @@ class Localizer:
         self._obs_links = [(bi, lk) for bi, k in enumerate(ix.bodies)
                            for lk in model.bodies[k].links]
         self._obs_cache: dict[bytes, dict[str, str]] = {}
+        # the query being answered: its samples (None: one, the prepared), region threshold,
+        # per-body rank
+        self._sm: Samples | None = None
+        self._thr = self.region_threshold
+        self._rank_q = self._rank
+        self._g_opt = -1
+        self._fusion: dict[str, np.ndarray] | None = None
+        self._live: list[int] = []  # the fusion's slots in use, oldest first
+        self._last: tuple[Estimate, int] | None = None  # the fused answer, its optimum face
+        self._out: np.ndarray | None = None  # faces ruled out in this run of added samples
+        self._run = 0  # updates in this run
+        self._members: tuple[np.ndarray, np.ndarray] | None = None
+        self._ns = 0
         # what every compiled kernel reads: the reduced maps (filled by prepare) and the faces
         self._problem = Problem(self._Mr, self._t, self._perp2, self._rank, self._X,
                                 ix.face_body, ix.tri, ix.nrm, ix.dirs, ix.area, self._face_link,
@@ -246,7 +279,12 @@ class Localizer:
         g = np.ascontiguousarray(g, dtype=np.int64)
         r2 = np.zeros(len(g))
         beta = np.zeros((len(g), self.ncol))
-        facefit.solve_faces(self._problem, g, r2, beta)
+        if self._sm is None:
+            facefit.solve_faces(self._problem, g, r2, beta)
+        else:
+            live = self._live_arr
+            fusion.fused_solve_faces(self._problem, self._sm, live, g, r2, beta,
+                                     np.zeros((len(g), len(live))))
         return r2, beta
 
     # ---- public ----------------------------------------------------------------------------
@@ -269,10 +307,8 @@ class Localizer:
         detected = stat > self.detect_threshold
         if not (detected or force):
             return self._empty(stat, t0)
-        if self.strategy == "hierarchical" and not self.flat:
-            est = self._hierarchical(stat, region)
-        elif self.strategy != "particle":
-            est = self._brute_force(stat, region)
+        if self.strategy != "particle":
+            est = self._answer(stat, region)
         else:
             est = self.particle_filter.localize(q, tau, stat)
             est.optimum = est.best
@@ -302,29 +338,193 @@ class Localizer:
         self.refine_faces(g, r2, beta)
         self.reset()
 
-    def update(self, q: np.ndarray, tau: np.ndarray) -> Estimate:
-        """One step of the particle filter on a stream of measurements (strategy 'particle').
+    def update(self, q: np.ndarray, tau: np.ndarray, force: bool = False,
+               region: bool = True) -> Estimate:
+        """Add one sample (q, τ) of the current contact and answer from all of them.
 
-        The particles persist between calls (Manuelli & Tedrake 2016); call :meth:`reset` when
-        the contact ends. Other strategies simply localize each sample.
+        Strategies 'hierarchical' and 'brute-force' fuse (docs/DESIGN.md §3.15): the answer is
+        the certified optimum of the fused objective, one contact fixed on a face of a link
+        seen by every sample kept with its own force (face residuals add up over samples);
+        the region holds every face under the fused threshold (χ² with n·S degrees of
+        freedom at ``confidence``), ``est.n_samples`` = S. At most ``fusion_window`` samples
+        are kept (the oldest leaves first); a sample within ``fusion_move`` of the last kept
+        configuration is not kept (it adds no information on the point): the answer stands,
+        and the sample is only tested for a new contact.
+        The region after the k-th update of a run of added samples is the intersection of
+        the fused regions of the run's updates (a face ruled out stays out), the j-th at
+        level (1 − confidence)·2^(1−j): it shrinks monotonically and holds the truth with
+        probability at least 1 − 2(1 − confidence) (union bound; the first equals the
+        single-shot region). A run restarts when the window drops a sample.
+        A sample the fused answer does not explain, while a face explains it alone, starts a
+        new contact: when its residual at the fused optimum exceeds its own single-shot
+        optimum by more than :attr:`restart_threshold`, the fusion restarts from it (the
+        answer is its single-shot one, ``est.stats["restarted"]`` = 1). Samples the detector
+        does not fire on are not fused (unless ``force``); call :meth:`reset` when a contact
+        ends. Strategy 'particle' runs one step of the particle filter (Manuelli & Tedrake
+        2016), its particles persisting between calls.
         """
-        if self.particle_filter is None:
-            return self.localize(q, tau)
         t0 = time.perf_counter()
         n = self.model.n_joints
         q = as_vector(q, "q", n)
         tau = as_vector(tau, "tau", n)
         stat = self.prepare(q, tau)
-        est = self.particle_filter.step(q, tau, stat)
-        est.optimum = est.best
-        est.detected = bool(stat > self.detect_threshold)
+        detected = stat > self.detect_threshold
+        if self.particle_filter is not None:
+            est = self.particle_filter.step(q, tau, stat)
+            est.optimum = est.best
+            self._ns += 1
+            est.n_samples = self._ns
+        else:
+            if not (detected or force):
+                return self._empty(stat, t0)
+            if self._keep(q, stat):
+                est = self._fused(stat, region)
+                self._last = (est, self._g_opt)
+            else:
+                # nothing new on the point: the answer stands, the sample is only tested
+                est = dataclasses.replace(self._last[0], stats=dict(self._last[0].stats))
+            est.stats["restarted"] = 0.0
+            if self._ns > 1 or est is not self._last[0]:
+                # the new contact test: the sample against the fused optimum, then alone
+                r_new, _ = self.solve_faces(np.array([self._last[1]]))
+                if r_new[0] > self.restart_threshold:
+                    single = self._answer(stat, region)
+                    if r_new[0] - single.optimum.residual > self.restart_threshold:
+                        self.reset()
+                        self._keep(q, stat)
+                        est = self._fused(stat, region)
+                        self._last = (est, self._g_opt)
+                        est.stats["restarted"] = 1.0
+        est.detected = bool(detected)
+        est.statistic = stat
         est.stats["time_ms"] = 1e3 * (time.perf_counter() - t0)
         return est
 
     def reset(self) -> None:
-        """Forget the particle filter's state (a new contact)."""
+        """Forget the current contact: the samples :meth:`update` fuses, the particle
+        filter's state."""
+        self._ns = 0
+        self._live.clear()
+        self._out = None
+        self._run = 0
         if self.particle_filter is not None:
             self.particle_filter.reset()
+
+    @property
+    def n_samples(self) -> int:
+        """Samples of the current contact kept for fusion (or the particle filter's steps)."""
+        return self._ns
+
+    def _answer(self, stat: float, region: bool) -> Estimate:
+        if self.strategy == "hierarchical" and not self.flat:
+            return self._hierarchical(stat, region)
+        return self._brute_force(stat, region)
+
+    def _keep(self, q: np.ndarray, stat: float) -> bool:
+        """The prepared sample into the fusion window (see :meth:`update`), unless the arm has
+        not moved from where the last one was taken; returns whether it was kept."""
+        f = self._fusion
+        W = self.fusion_window
+        if f is None:
+            nb, n = len(self.index.bodies), self.model.n_joints
+            f = self._fusion = dict(
+                Mr=np.zeros((W, nb, 6, 6)), t=np.zeros((W, nb, 6)), perp2=np.zeros((W, nb)),
+                rank=np.zeros((W, nb), dtype=np.int64), q0=np.zeros((W, n)), stat=np.zeros(W),
+                memo_face=np.zeros((W, len(self.index.face_body))))
+            # the search's per-sample warm starts and the bounds it keeps across updates
+            N = len(self.index.start) if hasattr(self, "_scr") else 1
+            f["act"] = np.zeros((W, N, 6), dtype=np.int64)
+            f["nact"] = np.zeros((W, N), dtype=np.int64)
+            f["memo_node"] = np.zeros((W, N))
+        live = self._live
+        if live and np.max(np.abs(q - f["q0"][live[-1]])) < self.fusion_move:
+            return False
+        if len(live) == W:
+            slot = live.pop(0)
+            # the objective is no longer the last one's plus a sample: a new run
+            self._out = None
+            self._run = 0
+        else:
+            slot = min(set(range(W)) - set(live))
+        live.append(slot)
+        f["q0"][slot] = q
+        f["Mr"][slot] = self._Mr
+        f["t"][slot] = self._t
+        f["perp2"][slot] = self._perp2
+        f["rank"][slot] = self._rank
+        f["stat"][slot] = stat
+        f["memo_face"][slot] = np.nan
+        f["memo_node"][slot] = np.nan
+        self._ns = len(live)
+        return True
+
+    def _fused_rank(self, live: np.ndarray) -> np.ndarray:
+        """Per body, the rank of its samples' reduced maps together (nb,): the body-frame
+        wrench directions the samples see between them (docs/DESIGN.md §3.15)."""
+        f = self._fusion
+        Mr = f["Mr"][live]
+        rows = np.arange(6)[None, None, :] < f["rank"][live][:, :, None]
+        M = np.where(rows[..., None], Mr, 0.0).transpose(1, 0, 2, 3).reshape(len(Mr[0]), -1, 6)
+        sv = np.linalg.svd(M, compute_uv=False)
+        return (sv > 1e-6 * np.maximum(sv[:, :1], 1e-300)).sum(axis=1).astype(np.int64)
+
+    def _fused(self, stat: float, region: bool) -> Estimate:
+        """The answer of the fused objective over the samples kept (the last one prepared)."""
+        f, ns = self._fusion, self._ns
+        live = np.array(self._live, dtype=np.int64)
+        self._rank_q = self._fused_rank(live) if ns > 1 else self._rank
+        self._sm = Samples(f["Mr"], f["t"], f["perp2"], f["rank"], self._rank_q)
+        self._live_arr = live
+        self._run += 1
+        self._thr = float(chi2.isf((1.0 - self.confidence) * 2.0 ** (1 - self._run),
+                                   ns * self.model.n_joints))
+        self._members = None
+        try:
+            est = self._answer(float(f["stat"][live].sum()), region)
+        finally:
+            self._sm = None
+            self._thr = self.region_threshold
+            self._rank_q = self._rank
+        est.n_samples = ns
+        if self._members is None:
+            # no region described: the next one cannot be intersected with this one
+            self._out = None
+            self._run = 0
+            return est
+        cert, nodes = self._members
+        ix = self.index
+        inside = np.zeros(len(ix.face_body) + 1, dtype=np.int64)
+        np.add.at(inside, ix.start[nodes], 1)
+        np.add.at(inside, ix.end[nodes], -1)
+        in_nodes = np.cumsum(inside[:-1]) > 0
+        inside = in_nodes.copy()
+        inside[cert] = True
+        if self._out is not None:
+            est.region = self._without(est.region, self._out, cert, in_nodes)
+            self._out |= ~inside
+        else:
+            self._out = ~inside
+        return est
+
+    def _without(self, reg: Region, out: np.ndarray, cert: np.ndarray,
+                 possible: np.ndarray) -> Region:
+        """``reg`` without the faces ``out`` (F,) bool; ``cert`` its certified faces,
+        ``possible`` (F,) bool the faces of its clusters."""
+        ix = self.index
+        lf = reg.listed._faces
+        keep = np.ones(len(reg.points), dtype=bool)
+        keep[:len(lf)] = ~out[lf]
+        un = reg.unresolved
+        if isinstance(un, _Unlisted):
+            un = _Unlisted(ix, un._faces[~out[un._faces]], un._nodes, un._X)
+        sizes = reg.sizes[keep] if reg.sizes is not None else None
+        return Region(points=reg.points[keep], links=[x for x, k in zip(reg.links, keep) if k],
+                      faces=reg.faces[keep], count=int((~out[cert]).sum()),
+                      truncated=reg.truncated, threshold=reg.threshold,
+                      bodies=[x for x, k in zip(reg.bodies, keep) if k], unresolved=un,
+                      sizes=sizes, possible=int((possible & ~out).sum()),
+                      listed=_Unlisted(ix, lf[~out[lf]], np.zeros(0, dtype=np.int64),
+                                       reg.listed._X))
 
     # ---- strategies ------------------------------------------------------------------------
 
@@ -334,18 +534,22 @@ class Localizer:
 
     def _weighed(self, n_tie: int, g0: int) -> int:
         # ties the first-entry rule weighs: none in a family (its ties do not share a line)
-        return n_tie if self._rank[self.index.face_body[g0]] >= TIE_RANK else min(n_tie, 1)
+        return n_tie if self._rank_q[self.index.face_body[g0]] >= TIE_RANK else min(n_tie, 1)
 
     def _brute_force(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
         r2 = np.empty(len(ix.face_body))
-        facefit.brute_force(self._problem, r2)
+        if self._sm is None:
+            facefit.brute_force(self._problem, r2)
+        else:
+            fusion.fused_brute_force(self._problem, self._sm, self._live_arr, r2)
         order = np.argsort(r2, kind="stable")
+        self._g_opt = int(order[0])
         rs = r2[order]
         best = rs[0]
         band = self._band(stat)
         n_tie = self._weighed(int(np.searchsorted(rs, best + band, side="right")), order[0])
-        n_in = int(np.searchsorted(rs, self.region_threshold, side="right"))
+        n_in = int(np.searchsorted(rs, self._thr, side="right"))
         inside = order[:n_in]
         w = ix.area[inside] * np.exp(-0.5 * (rs[:n_in] - best))
         lo = np.bincount(self._face_link[inside], w, minlength=len(self._links))
@@ -365,6 +569,7 @@ class Localizer:
         stats = {"nnls_solves": float(len(r2)), "faces": float(len(r2)), "nodes_expanded": 0.0}
         unlisted = _Unlisted(ix, order[len(listed):n_in], np.zeros(0, dtype=np.int64), self._X)
         if region:
+            self._members = (inside, np.zeros(0, dtype=np.int64))
             lp = np.searchsorted(need, listed)
             reg = self._region(listed, beta[lp], np.zeros(0, dtype=np.int64), n_in, 0,
                                n_in > len(listed), unlisted)
@@ -383,7 +588,7 @@ class Localizer:
         c = self._scr.counters
         want = region or self.select == "evidence"
         band = self._band(stat)
-        thr = self.region_threshold
+        thr = self._thr
         # one face more than the top when refining: the best face outside it bounds them all
         self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
@@ -397,6 +602,7 @@ class Localizer:
         r2 = self._scr.pool_r2[slots]
         beta = self._scr.pool_beta[slots]
         best = r2[0]
+        self._g_opt = int(g[0])
         n_tie = self._weighed(int(np.searchsorted(r2, best + band, side="right")), g[0])
         n_in = int(np.searchsorted(r2, thr, side="right"))
         top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
@@ -427,6 +633,7 @@ class Localizer:
         # world points of the top faces and of the listed region faces: both prefixes of g
         pts = self.points(g[:max(n_top, n_list)], beta[:max(n_top, n_list)])
         if region:
+            self._members = (np.concatenate([g[:n_in], pend_faces]), nodes)
             unres = _Unlisted(ix, np.concatenate([g[n_list:n_in], pend_faces]), nodes,
                               self._X)
             reg = self._region(g[:n_list], None, cells, n_in + len(pend_faces), int(possible),
@@ -440,11 +647,17 @@ class Localizer:
     def _search(self, roots, k_min, want_region, band):
         lim = bnb.Limits(
             k_min=int(k_min), tie_cap=int(k_min + MAX_TIES), tie_rank=TIE_RANK,
-            region_thr=float(self.region_threshold), band_rel=float(band),
+            region_thr=float(self._thr), band_rel=float(band),
             want_region=bool(want_region), region_res=float(self.region_resolution),
             max_region=int(self.max_region), region_solves=int(self.region_budget),
             family_solves=int(self.family_budget))
-        bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
+        if self._sm is None:
+            bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
+        else:
+            f = self._fusion
+            bnb.fused_branch_and_bound(self._problem, self._sm, self._live_arr, self._nodes,
+                                       roots, lim, self._scr, f["act"], f["nact"], True,
+                                       f["memo_node"], f["memo_face"])
 
     def _best_on_body(self, b, g, r2, beta, cells, ckey, band):
         """Exact best faces (with ties) of body ``b``: from the faces already out when no
@@ -524,14 +737,14 @@ class Localizer:
         names = self._body_names
         return Region(points=pts, links=self._link_names[allg].tolist(),
                       faces=ix.face_id[allg], count=int(count), truncated=bool(truncated),
-                      threshold=self.region_threshold,
+                      threshold=self._thr,
                       bodies=[names[b] for b in ix.face_body[allg]], unresolved=unresolved,
                       sizes=sizes, possible=int(possible),
                       listed=_Unlisted(ix, faces, np.zeros(0, dtype=np.int64), self._X))
 
     def _empty_region(self) -> Region:
         return Region(np.zeros((0, 3)), [], np.zeros(0, dtype=np.int64), 0, False,
-                      self.region_threshold, sizes=np.zeros(0, dtype=np.int64))
+                      self._thr, sizes=np.zeros(0, dtype=np.int64))
 
     def _hyps(self, g, r2, beta, points=None) -> list[Hypothesis]:
         ix = self.index
@@ -581,7 +794,12 @@ class Localizer:
         p_B = np.zeros((K, 3))
         f_B = np.zeros((K, 3))
         done = np.zeros(K, dtype=np.bool_)
-        if K:
+        if K and self._sm is not None and len(self._live_arr) > 1:
+            fusion.fused_refine(self._problem, self._sm, self._live_arr, g,
+                                np.ascontiguousarray(r2, dtype=float), self._refine_band,
+                                FUSED_MIN_STEP, out, p_B, f_B, done)
+        elif K:
+            # one sample (fused or not): its own single-point refinement
             refine_faces(self._problem, g, np.ascontiguousarray(beta, dtype=float),
                          self.refine_iters, self.refine_tol,
                          np.ascontiguousarray(r2, dtype=float), self._refine_band, out, p_B,

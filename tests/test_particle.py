@@ -39,18 +39,22 @@ def test_particle_filter_localizes_and_streams():
     assert halved >= 3  # and it mostly converges (a filter without memory would not)
 
 
-def test_update_without_a_particle_filter_localizes_each_sample():
-    """Other strategies keep no state between samples: ``update`` is ``localize``."""
+def test_first_fused_sample_is_the_single_shot_answer():
+    """Other strategies fuse the samples of a contact: the first one after ``reset`` is
+    ``localize``'s answer, bit for bit."""
     model = RobotModel.from_urdf(urdf_path("curved"), surface="collision")
     loc = Localizer(model)
     rng = np.random.default_rng(6)
     for c in sample_contacts(loc, 3, rng):
         k = int(loc.index.bodies[c["bi"]])
         tau = truth_tau(model, c, k)[0] + rng.normal(scale=0.05, size=model.n_joints)
+        loc.reset()
         a, b = loc.update(c["q"], tau), loc.localize(c["q"], tau)
         assert a.detected == b.detected
         assert a.localized == b.localized
         if b.localized:
+            assert a.n_samples == b.n_samples == 1
             assert (a.best.link, a.best.face) == (b.best.link, b.best.face)
             assert a.best.residual == b.best.residual
+            assert a.region.count == b.region.count
             np.testing.assert_array_equal(a.best.point_world, b.best.point_world)
