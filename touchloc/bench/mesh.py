@@ -28,7 +28,8 @@ the friction cone), the force magnitude varies smoothly by a factor in [0.5, 1.5
 τ_s = J_s(p)ᵀ f_s gets fresh noise σ (:func:`stream_contact`,
 :data:`touchloc.bench.motion.STREAM_MOTION_DOC`). Each strategy is fed the same K samples
 through ``loc.update`` after ``loc.reset()``; accuracy of the last estimate (the
-truth: the contact point posed at the last sample's q), ``lost%`` against the fused truth
+truth: the contact point posed at the q of the last sample it fuses, where it poses its
+answer), ``lost%`` against the fused truth
 floor (the sum of the true point's best fits, any force per sample, over the samples the
 estimate fuses; the particle filter, whose residual is the last sample's, against that
 sample's floor), CPU time per update (each update timed; the hierarchical one also least
@@ -449,10 +450,9 @@ def play_stream(loc: Localizer, st: dict) -> tuple:
     ms, cpu, sol, ns = np.zeros(k), np.zeros(k), np.zeros(k), np.zeros(k, dtype=np.int64)
     move = float(getattr(loc, "fusion_move", 0.005))
     window = int(getattr(loc, "fusion_window", 10))
-    # the fusion's window: per slot, the sample it holds and the one that opened it (a
-    # sample within fusion_move of the last slot's opening configuration replaces it)
+    # the fusion's window: the samples kept (one within fusion_move of the last kept
+    # configuration is not; a restart keeps only its own)
     held: list[int] = []
-    opened: list[int] = []
     restarts = 0
     loc.reset()
     for i in range(k):
@@ -462,13 +462,11 @@ def play_stream(loc: Localizer, st: dict) -> tuple:
         cpu[i] = 1e3 * (time.process_time() - tc)
         sol[i] = est.stats.get("nnls_solves", float("nan"))
         ns[i] = getattr(est, "n_samples", 1)
-        if held and np.abs(Q[i] - Q[opened[-1]]).max() < move:
-            held[-1] = i
-        else:
-            held, opened = [*held, i][-window:], [*opened, i][-window:]
+        if not (held and np.abs(Q[i] - Q[held[-1]]).max() < move):
+            held = [*held, i][-window:]
         if est.stats.get("restarted", 0.0):
             restarts += 1
-            held, opened = held[-1:], opened[-1:]
+            held = [i]
     loc.reset()
     n_s = int(getattr(est, "n_samples", 1))
     kept = held if len(held) == n_s else list(range(k - n_s, k))
@@ -480,7 +478,7 @@ def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int
                length: float) -> dict:
     """One streamed trial of ``strategy``: ``st`` (:func:`stream_contact`) fed through
     ``loc.update``; the last estimate's accuracy against the contact point at the last
-    sample, its lost-beyond-ranking test against the fused truth floor (the particle
+    sample it fuses, its lost-beyond-ranking test against the fused truth floor (the particle
     filter's residual is the last sample's: against that sample's floor), and the cost
     per update."""
     est, ms, cpu, sol, ns, kept, restarts = play_stream(loc, st)
@@ -490,7 +488,8 @@ def stream_row(loc: Localizer, strategy: str, st: dict, c: dict, body_index: int
     floor = sum(truth_floor(model, dict(c, q=st["q"][i]), body_index, st["tau"][i], sigma)
                 for i in kept)
     opt = est.optimum or est.best
-    err = 1e3 * float(np.linalg.norm(est.best.point_world - st["p_W"][-1]))
+    # the estimate's world point is posed at the last sample it fused
+    err = 1e3 * float(np.linalg.norm(est.best.point_world - st["p_W"][kept[-1]]))
     return dict(sigma=sigma, trial=trial, strategy=f"{strategy}-stream{len(st['q'])}",
                 link=link, ok=est.best.link == link, ok_opt=opt.link == link,
                 beyond=est.best.link != link and est.best.residual < floor, err=err,

@@ -122,7 +122,8 @@ def print_report(res: dict, control_ms: float) -> None:
         print(f"\n(STRATEGY-stream{st['samples']}: {st['samples']} samples of each contact "
               f"through loc.update, the arm moving {st['motion_rad'][0]:g}-"
               f"{st['motion_rad'][1]:g} rad (max-abs joint change) over them; the last "
-              f"estimate against the point at the last sample; lost% against the fused "
+              f"estimate against the point at the last sample it fuses; lost% against the "
+              f"fused "
               f"truth floor; fused: median samples the estimate fuses)")
     print(f"\n== strategies (all noise levels; wall clock, and CPU time of this process: the "
           f"cores are shared; best: each hierarchical query's least CPU time over "
