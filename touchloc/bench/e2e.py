@@ -11,8 +11,8 @@ at that step (force-weighted mean) and the link they lie on. The press goes on a
 detection (to its end point, then a hold): from the detection on, every control step's
 reading is fed to the localizer's fusion (``loc.update`` after ``loc.reset()``) while the
 contact lasts, i.e. until the detector stops firing, the arm leaves the sphere, the press
-ends, or ``fuse_steps`` readings were fed; the fused estimate at that last step is scored
-against that step's contact points. The free-motion runs are the
+ends, or ``fuse_steps`` readings were fed; the last fused estimate is scored against the
+contact points of the last step it fuses (where it poses its answer). The free-motion runs are the
 robot's task motions (its robot.yaml's start box, move lengths and speed) with no obstacle:
 every detection there is a false alarm.
 """
@@ -56,7 +56,8 @@ class PressResult:
     delay_ms: float = -1.0
     early: bool = False
     #: the fused estimate at the end of the contact: its link (None: no fusion), the link
-    #: touched then, its error (m) against that step's contact point, the samples it fuses
+    #: touched at the last step it fuses, its error (m) against that step's contact point, the
+    #: samples it fuses
     #: (``est.n_samples``) and the readings fed (one per control step from the detection on)
     fused_link: str | None = None
     fused_true_link: str = ""
@@ -75,6 +76,14 @@ def _truth(pts: list) -> tuple[str, np.ndarray, float, int]:
     p_true = (w[:, None] * np.array([c.p_WC for c in on])).sum(0) / max(w.sum(), 1e-12)
     force = float(np.linalg.norm(sum(c.f_W for c in pts)))
     return true_link, p_true, force, len(by_link)
+
+
+def _kept(localizer, q: np.ndarray, q_kept: np.ndarray, est) -> bool:
+    # did this update keep its sample (the fused answer is then posed at its q)? The fusion
+    # keeps none within fusion_move of the last kept configuration, unless it restarted on
+    # it; the particle filter steps on every sample
+    return (localizer.particle_filter is not None or bool(est.stats.get("restarted", 0.0))
+            or float(np.abs(q - q_kept).max()) >= localizer.fusion_move)
 
 
 def press_trial(
@@ -99,7 +108,8 @@ def press_trial(
     With ``at="detection"`` the press goes on after the detection and ``localizer.update``
     fuses each control step's (q, τ̂) from the detection on, while the detector fires and the
     arm touches the sphere, at most ``fuse_steps`` of them (0: no fusion); the result's
-    ``fused_*`` fields score its last estimate against the contact at that step. The
+    ``fused_*`` fields score its last estimate against the contact at the last step it
+    fuses. The
     estimate at detection is the same as without the fusion (the simulation up to it is)."""
     if at not in ("detection", "press"):
         raise ValueError(f"at must be 'detection' or 'press', got {at!r}")
@@ -135,7 +145,7 @@ def press_trial(
         k_contact = k_detect = None
         early = False
         pts: list = []
-        fused, end_pts, n_fed = None, [], 0
+        fused, end_pts, q_kept, n_fed = None, [], None, 0
         for k in drive_into(arm, q0, q_press, approach_s, hold_s):
             r = sensing.read()
             if fused is not None:  # the contact goes on: fuse its readings while it lasts
@@ -143,7 +153,9 @@ def press_trial(
                 if not (r.detected and now) or n_fed >= fuse_steps:
                     break
                 fused = localizer.update(arm.q, r.tau, force=True)
-                end_pts, n_fed = now, n_fed + 1
+                n_fed += 1
+                if _kept(localizer, arm.q, q_kept, fused):
+                    end_pts, q_kept = now, arm.q.copy()
                 continue
             tau_hat = r.tau
             if k_contact is None and arm.sim.contact_points(arm.id):
@@ -162,7 +174,7 @@ def press_trial(
                             break
                         localizer.reset()
                         fused = localizer.update(q, tau_hat, force=True)
-                        end_pts, n_fed = pts, 1
+                        end_pts, q_kept, n_fed = pts, q, 1
         if at == "press" or not pts:
             pts = contacts(arm)
         if at == "press" or k_detect is None or not pts:

@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "loc.reset()) each control step's reading while the detector fires "
                         "and the arm touches the sphere, at most this many (1 ms steps; 0: "
                         "no fusion), and score the last fused estimate against the contact "
-                        "at that step")
+                        "at the last step it fuses (where it poses its answer)")
     p.add_argument("--json", type=Path, default=None, help="write per-link results as JSON here")
 
 
