@@ -47,7 +47,7 @@ def test_bench_mesh_small_run(tmp_path, capsys):
                     "region_median", "n_samples_median", "restarted_pct"} <= set(v), (s, link)
             assert 1 <= v["n_samples_median"] <= 3
     assert res["stream_agreement_n"] == 8 and res["stream_agreement_pct"] == 100.0
-    assert res["stream_answer_agreement_pct"] == 100.0
+    assert res["stream_answer_agreement_pct"] == 100.0 and res["stream_disagreements"] == []
     assert res["stream"]["samples"] == 3 and res["stream"]["motion_rad"] == [0.02, 0.1]
     quiet = res["by_noise"]["0.001"]
     for s in ("hierarchical", "brute-force"):

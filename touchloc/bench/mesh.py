@@ -649,6 +649,10 @@ def summarize(cfg: MeshBench, rows: list[dict], ref: Localizer) -> dict:
                     or abs(h["r2_best"] - b["r2_best"]) <= 1e-9 * max(1.0, b["r2_best"])
                     for b in B])
                 res["stream_agreement_n"] = len(B)
+                # (sigma, trial) of the fused optima that differ, to replay them
+                res["stream_disagreements"] = [
+                    [b["sigma"], b["trial"]] for b in B
+                    if abs(H[(b["sigma"], b["trial"])]["r2"] - b["r2"]) > 1e-9 * max(1.0, b["r2"])]
     if cfg.stream > 0:
         res["stream"] = {"samples": cfg.stream, "motion_rad": list(cfg.stream_motion),
                          "motion_model": STREAM_MOTION_DOC}
