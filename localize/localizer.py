@@ -63,6 +63,10 @@ TIE_RANK = 5
 FLAT_FACES = 256
 #: barycentric step at which the fused shared-point search stops (:func:`fusion.fused_refine`)
 FUSED_MIN_STEP = 1e-3
+#: whitened; shared-point fits this close to the best are polished (:func:`fusion.fused_refine`)
+FUSED_POLISH = 4.0
+#: a fused answer refines at most this many faces, in relaxed order (docs/DESIGN.md §3.15)
+FUSED_REFINE = 32
 
 
 class Localizer:
@@ -580,8 +584,13 @@ class Localizer:
             sp = np.searchsorted(need, sel)
             sel_args = (sel, r2[sel], beta[sp])
         nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
+        cand = None
+        if self._sm is not None and len(self._live_arr) > 1:
+            n_c, bound = self._fused_candidates(rs, len(rs), np.inf, band)
+            cand = (order[:n_c], rs[:n_c], self.solve_faces(order[:n_c])[1], bound) if n_c \
+                else None
         return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
-                            next_bound=nb)
+                            next_bound=nb, cand=cand)
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
@@ -590,7 +599,12 @@ class Localizer:
         band = self._band(stat)
         thr = self._thr
         # one face more than the top when refining: the best face outside it bounds them all
-        self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
+        fused = self._sm is not None and len(self._live_arr) > 1
+        # one face more than the top when refining: the best face outside it bounds them all;
+        # a fused answer refines the first FUSED_REFINE faces (and needs the one past them)
+        k_min = self.n_hypotheses + int(self.refine)
+        self._search(ix.roots, max(k_min, FUSED_REFINE + 1) if fused and self.refine else k_min,
+                     want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
         if status == bnb.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
@@ -641,16 +655,24 @@ class Localizer:
                                cell_points=cpts)
         else:
             reg = self._empty_region()
+        cand = None
+        if fused:
+            n_c, bound = self._fused_candidates(r2, n_emit,
+                                                float(self._scr.hk[0]) if size else np.inf, band)
+            cand = (g[:n_c], r2[:n_c], beta[:n_c], bound) if n_c else None
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
+                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb,
+                            cand=cand)
 
     def _search(self, roots, k_min, want_region, band):
+        # the budgets count NNLS solves, and a node first met costs one per sample
+        per = 1 if self._sm is None else len(self._live_arr)
         lim = bnb.Limits(
             k_min=int(k_min), tie_cap=int(k_min + MAX_TIES), tie_rank=TIE_RANK,
             region_thr=float(self._thr), band_rel=float(band),
             want_region=bool(want_region), region_res=float(self.region_resolution),
-            max_region=int(self.max_region), region_solves=int(self.region_budget),
-            family_solves=int(self.family_budget))
+            max_region=int(self.max_region), region_solves=int(self.region_budget) * per,
+            family_solves=int(self.family_budget) * per)
         if self._sm is None:
             bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
         else:
@@ -797,7 +819,8 @@ class Localizer:
         if K and self._sm is not None and len(self._live_arr) > 1:
             fusion.fused_refine(self._problem, self._sm, self._live_arr, g,
                                 np.ascontiguousarray(r2, dtype=float), self._refine_band,
-                                FUSED_MIN_STEP, out, p_B, f_B, done)
+                                FUSED_MIN_STEP, self.refine_iters, FUSED_POLISH, out, p_B, f_B,
+                                done)
         elif K:
             # one sample (fused or not): its own single-point refinement
             refine_faces(self._problem, g, np.ascontiguousarray(beta, dtype=float),
@@ -826,12 +849,32 @@ class Localizer:
                                                   side="right")), g[0])
         return self._first_entry(hyps, n_tie)
 
+    def _fused_candidates(self, r2, n_emit, bound_past, band):
+        """How many faces a fused answer refines: the first ``FUSED_REFINE`` in relaxed order
+        (``r2``: the faces out in that order, ``n_emit`` of them, then ``bound_past`` a lower
+        bound of the rest), less those tied with the first face past them (both searches
+        order exact ties their own way); and the least relaxed residual past them."""
+        n_c = min(FUSED_REFINE, n_emit)
+        past = float(r2[n_c]) if n_emit > n_c else bound_past
+        n_c = int(np.searchsorted(r2[:n_c], past - band, side="left"))
+        return n_c, (float(r2[n_c]) if n_emit > n_c else bound_past)
+
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats, points=None, next_bound=np.inf) -> Estimate:
+                stats, points=None, next_bound=np.inf, cand=None) -> Estimate:
         hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
                                  min(n_tie, len(top)))
         optimum = hyps[0]
-        if self.refine:
+        if self.refine and cand is not None:
+            # several samples: the relaxation lets each one's force move over the face, far
+            # looser than one τ's on large faces, so the refinement goes on in relaxed order
+            # until no face left can beat the best shared-point fit (or the cap)
+            cg, cr2, cbeta, bound = cand
+            ref = self._refined(cg, cr2, cbeta)
+            done = {(h.body, h.face) for h in ref}
+            hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
+            stats["refine_certified"] = float(ref[0].residual <= bound)
+            stats["refined"] = float(len(ref))
+        elif self.refine:
             # the faces of the top whose relaxed fit is below the best face outside it
             # (next_bound, exact in both searches), so that exact ties across the cut (a
             # family of exact fits) leave none of them to chance: the same faces refined by
