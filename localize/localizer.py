@@ -151,7 +151,7 @@ class Localizer:
         refine_tol: float = 1e-6,
         warm_up: bool = True,
         fusion_window: int = 10,
-        fusion_move: float = 0.005,
+        fusion_move: float = 0.002,
         restart_rate: float = 1e-3,
     ) -> None:
         if strategy not in STRATEGIES:
