@@ -65,8 +65,10 @@ FLAT_FACES = 256
 FUSED_MIN_STEP = 1e-3
 #: whitened; shared-point fits this close to the best are polished (:func:`fusion.fused_refine`)
 FUSED_POLISH = 4.0
-#: a fused answer refines at most this many faces, in relaxed order (docs/DESIGN.md §3.15)
+#: a fused answer refines this many faces in relaxed order first, then 4× more while its best
+#: shared-point fit is not certified, up to FUSED_REFINE_MAX (docs/DESIGN.md §3.15)
 FUSED_REFINE = 32
+FUSED_REFINE_MAX = 128
 
 
 class Localizer:
@@ -586,9 +588,9 @@ class Localizer:
         nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
         cand = None
         if self._sm is not None and len(self._live_arr) > 1:
-            n_c, bound = self._fused_candidates(rs, len(rs), np.inf, band)
-            cand = (order[:n_c], rs[:n_c], self.solve_faces(order[:n_c])[1], bound) if n_c \
-                else None
+            def cand(k: int):
+                n_c, bound = self._fused_candidates(rs, len(rs), np.inf, band, k)
+                return order[:n_c], rs[:n_c], self.solve_faces(order[:n_c])[1], bound
         return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
                             next_bound=nb, cand=cand)
 
@@ -657,9 +659,20 @@ class Localizer:
             reg = self._empty_region()
         cand = None
         if fused:
-            n_c, bound = self._fused_candidates(r2, n_emit,
-                                                float(self._scr.hk[0]) if size else np.inf, band)
-            cand = (g[:n_c], r2[:n_c], beta[:n_c], bound) if n_c else None
+            first = (g, r2, beta, n_emit, float(self._scr.hk[0]) if size else np.inf)
+
+            def cand(k: int, first=first):
+                cg, cr2, cb, ne, past = first
+                if ne < k + 1 and np.isfinite(past):
+                    # more faces out in exact order: the exact phase only, its bounds kept
+                    self._search(ix.roots, k + 1, False, band)
+                    ne, sz = int(self._scr.counters[0]), int(self._scr.counters[1])
+                    slots = self._scr.emit[:ne]
+                    cg, cr2 = self._scr.pool_face[slots], self._scr.pool_r2[slots]
+                    cb = self._scr.pool_beta[slots]
+                    past = float(self._scr.hk[0]) if sz else np.inf
+                n_c, bound = self._fused_candidates(cr2, ne, past, band, k)
+                return cg[:n_c], cr2[:n_c], cb[:n_c], bound
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
                             stats, points=tuple(p[:n_top] for p in pts), next_bound=nb,
                             cand=cand)
@@ -849,12 +862,12 @@ class Localizer:
                                                   side="right")), g[0])
         return self._first_entry(hyps, n_tie)
 
-    def _fused_candidates(self, r2, n_emit, bound_past, band):
-        """How many faces a fused answer refines: the first ``FUSED_REFINE`` in relaxed order
-        (``r2``: the faces out in that order, ``n_emit`` of them, then ``bound_past`` a lower
-        bound of the rest), less those tied with the first face past them (both searches
-        order exact ties their own way); and the least relaxed residual past them."""
-        n_c = min(FUSED_REFINE, n_emit)
+    def _fused_candidates(self, r2, n_emit, bound_past, band, k):
+        """How many faces a fused answer refines: the first ``k`` in relaxed order (``r2``:
+        the faces out in that order, ``n_emit`` of them, then ``bound_past`` a lower bound of
+        the rest), less those tied with the first face past them (both searches order exact
+        ties their own way); and the least relaxed residual past them."""
+        n_c = min(k, n_emit)
         past = float(r2[n_c]) if n_emit > n_c else bound_past
         n_c = int(np.searchsorted(r2[:n_c], past - band, side="left"))
         return n_c, (float(r2[n_c]) if n_emit > n_c else bound_past)
@@ -868,8 +881,16 @@ class Localizer:
             # several samples: the relaxation lets each one's force move over the face, far
             # looser than one τ's on large faces, so the refinement goes on in relaxed order
             # until no face left can beat the best shared-point fit (or the cap)
-            cg, cr2, cbeta, bound = cand
-            ref = self._refined(cg, cr2, cbeta)
+            k = FUSED_REFINE
+            while True:
+                cg, cr2, cbeta, bound = cand(k)
+                ref = self._refined(cg, cr2, cbeta) if len(cg) else []
+                if (ref and ref[0].residual <= bound) or k >= FUSED_REFINE_MAX \
+                        or not np.isfinite(bound):
+                    break
+                k *= 4
+            if not ref:
+                ref = hyps[:1]
             done = {(h.body, h.face) for h in ref}
             hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
             stats["refine_certified"] = float(ref[0].residual <= bound)

@@ -75,7 +75,10 @@ def test_fused_search_equals_brute_force(curved_locs):
             assert eh.region.threshold == eb.region.threshold
             inside &= ref <= eb.region.threshold
             assert eb.region.count == int(inside.sum())
-            assert eh.region.count <= inside.sum() <= eh.region.count + eh.region.possible
+            # the search knows less of the earlier regions (clusters it did not resolve): its
+            # faces are all under the threshold, and no face of the intersection is left out
+            assert eh.region.count <= (ref <= eb.region.threshold).sum()
+            assert inside.sum() <= eh.region.count + eh.region.possible
         assert eh.region.threshold > H.region_threshold
         assert eh.stats["nnls_solves"] < eb.stats["nnls_solves"]
 
