@@ -20,10 +20,10 @@ from touchloc.localize.columns import face_cols, nnls_scratch
 from touchloc.localize.nnls import nnls_inplace6
 from touchloc.localize.refine import _active_basis, _clamp_tri, _gram2, _point_fit
 
-# barycentric starts of the shared-point search: the centroid, the vertices, the edges'
-# midpoints and the inner points of the third-grid
-_STARTS = np.array([[1 / 3, 1 / 3], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.5, 0.0],
-                    [0.0, 0.5], [0.5, 0.5], [2 / 3, 1 / 6], [1 / 6, 2 / 3], [1 / 6, 1 / 6]])
+# barycentric starts of the shared-point search: the centroid, the inner points of the
+# third-grid, the edges' midpoints, the vertices (a cone-bounded family may end at one)
+_STARTS = np.array([[1 / 3, 1 / 3], [2 / 3, 1 / 6], [1 / 6, 2 / 3], [1 / 6, 1 / 6],
+                    [0.5, 0.0], [0.0, 0.5], [0.5, 0.5], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
 # pattern-search moves in barycentric coordinates (along both edges and the third)
 _MOVES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0], [1.0, -1.0],
                    [-1.0, 1.0]])
@@ -193,7 +193,8 @@ def fused_refine(P, sm, live, gs, lower, margin, min_step, iters, polish, r2, p_
     force: ``min over p of Σ_s min over f_s in the cone of ||M_s (f_s, p × f_s) − t_s||²``.
 
     The shared point is searched on the triangle's barycentric coordinates: from the best of
-    ten starts (centroid, vertices, edge midpoints, a third-grid), Gauss–Newton steps
+    ten starts (the centroid, a third-grid's inner points, the edges' midpoints, the
+    vertices), then Gauss–Newton steps
     (:func:`_shared_step`, halved once when they do not improve, at most ``iters``); then,
     for the faces that may be best (within ``polish`` of the best fit, whitened), a pattern
     search along the three edge directions from a small step, halved when no move improves,

@@ -327,8 +327,8 @@ class Localizer:
         start-up in a fresh process, ~0.3–1 s: its caches, ``__pycache__`` beside the
         modules, hold the machine code, not the loaded state; the constructor calls it for
         the hierarchical search). Two throwaway queries (a
-        push on one face of the last body, and a τ no single contact explains); the particle
-        filter is reset afterwards."""
+        push on one face of the last body, and a τ no single contact explains), then two
+        fused updates of the push; the fusion and the particle filter are reset afterwards."""
         n = self.model.n_joints
         q = np.zeros(n)
         k = int(self.index.bodies[-1])
@@ -342,7 +342,16 @@ class Localizer:
         g = np.zeros(1, dtype=np.int64)
         r2, beta = self.solve_faces(g)
         self.refine_faces(g, r2, beta)
-        self.reset()
+        # and the fusion's kernels (update), in a window of two whose buffers are let go
+        W, self.fusion_window = self.fusion_window, 2
+        try:
+            self.reset()
+            for dq in (0.0, 0.05):
+                self.update(q + dq, tau, force=True)
+        finally:
+            self.fusion_window = W
+            self._fusion = None
+            self.reset()
 
     def update(self, q: np.ndarray, tau: np.ndarray, force: bool = False,
                region: bool = True) -> Estimate:
