@@ -237,10 +237,10 @@ class Localizer:
         self._sm: Samples | None = None
         self._thr = self.region_threshold
         self._rank_q = self._rank
-        self._g_opt = -1
+        self._g_opt = np.zeros(0, dtype=np.int64)  # the last answer's optimum and exact ties
         self._fusion: dict[str, np.ndarray] | None = None
         self._live: list[int] = []  # the fusion's slots in use, oldest first
-        self._last: tuple[Estimate, int] | None = None  # the fused answer, its optimum face
+        self._last: tuple[Estimate, np.ndarray] | None = None  # the fused answer, its optimum
         self._out: np.ndarray | None = None  # faces ruled out in this run of added samples
         self._run = 0  # updates in this run
         self._members: tuple[np.ndarray, np.ndarray] | None = None
@@ -400,11 +400,12 @@ class Localizer:
                 est = dataclasses.replace(self._last[0], stats=dict(self._last[0].stats))
             est.stats["restarted"] = 0.0
             if self._ns > 1 or est is not self._last[0]:
-                # the new contact test: the sample against the fused optimum, then alone
-                r_new, _ = self.solve_faces(np.array([self._last[1]]))
-                if r_new[0] > self.restart_threshold:
+                # the new contact test: the sample against the fused optimum (the best of its
+                # exact ties, which the searches order their own way), then alone
+                r_new = float(self.solve_faces(self._last[1])[0].min())
+                if r_new > self.restart_threshold:
                     single = self._answer(stat, region)
-                    if r_new[0] - single.optimum.residual > self.restart_threshold:
+                    if r_new - single.optimum.residual > self.restart_threshold:
                         self.reset()
                         self._keep(q, stat)
                         est = self._fused(stat, region)
@@ -559,10 +560,10 @@ class Localizer:
         else:
             fusion.fused_brute_force(self._problem, self._sm, self._live_arr, r2)
         order = np.argsort(r2, kind="stable")
-        self._g_opt = int(order[0])
         rs = r2[order]
         best = rs[0]
         band = self._band(stat)
+        self._g_opt = order[:min(int(np.searchsorted(rs, best + band, side="right")), MAX_TIES)]
         n_tie = self._weighed(int(np.searchsorted(rs, best + band, side="right")), order[0])
         n_in = int(np.searchsorted(rs, self._thr, side="right"))
         inside = order[:n_in]
@@ -627,7 +628,7 @@ class Localizer:
         r2 = self._scr.pool_r2[slots]
         beta = self._scr.pool_beta[slots]
         best = r2[0]
-        self._g_opt = int(g[0])
+        self._g_opt = g[:min(int(np.searchsorted(r2, best + band, side="right")), MAX_TIES)]
         n_tie = self._weighed(int(np.searchsorted(r2, best + band, side="right")), g[0])
         n_in = int(np.searchsorted(r2, thr, side="right"))
         top = slice(0, max(self.n_hypotheses, min(n_tie, self.n_hypotheses + MAX_TIES)))
