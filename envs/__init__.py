@@ -8,6 +8,13 @@ model error, compliant obstacles whose impact counts, settled success, re-contac
 judged at every physics step, stratified target links, a floor. v0 (``version=0``): the
 original rules with the ``v0`` sensor preset (the exact model), kept so results stay
 reproducible.
+
+Fusion: ``gym.make("<id>-v1", fusion=True)`` (any id, ``localization="estimate"``) makes the
+observation's contact fields the fused estimate of the current contact (every sample of it
+since the detector started firing, :meth:`~touchloc.localize.Localizer.update`) instead of
+the single-shot estimate of each control step (:mod:`touchloc.envs.fusion`). It is off by
+default in v0 and v1, so their ids behave as before; no id turns it on: a new env version
+would also take the localizer's current index (the v0 and v1 ids pin index version 3).
 """
 
 from gymnasium.envs.registration import register, registry

@@ -33,11 +33,22 @@ name                  size   meaning (units)
 The contact fields come from ``localization``: ``"estimate"`` — the Localizer on τ̂ at every control
 step while the detector fires (of its hypotheses tied with the best, the first whose obstacle side
 is not where the arm has been with the detector quiet, nor at the goal:
-:mod:`touchloc.localize.freespace`; ``env.unwrapped.last_hypothesis``); ``"oracle"`` — PyBullet's
+:mod:`touchloc.localize.freespace`; ``env.unwrapped.last_hypothesis``); with ``fusion=True``
+the fused estimate of the current contact instead (below); ``"oracle"`` — PyBullet's
 contacts while in contact; ``"none"`` — always zero. They hold their last value after the contact
 ends: the obstacle is static, so where it was touched stays true. Values are clipped into the
 (finite) bounds of the observation space; a non-finite value raises ``RuntimeError`` instead of
 leaking a NaN.
+
+Fusion (``fusion=True``, estimate mode only; off by default in v0 and v1, which stay as they
+were): each control step while the detector fires calls ``localizer.update(q, τ̂)`` instead of
+``localize``, so the contact fields (and ``last_estimate``, ``last_hypothesis``) hold the
+certified optimum over every sample of the current contact (``last_estimate.n_samples`` of
+them); the contact ends once the detector has been quiet for
+:data:`~touchloc.envs.fusion.QUIET_STEPS` control steps, and the next detection starts a new
+fusion (``localizer.reset()``, also at every ``reset()``); a new contact sooner than that is for
+the localizer's restart test (:mod:`touchloc.envs.fusion`). ``gym.make("<id>-v1",
+fusion=True)``; ``touchloc evaluate --fusion``. ``RobotInfo.fusion`` tells a controller.
 
 Action: ``Box(-1, 1, (n,))``, joint-velocity targets as a fraction of ``max_speed`` (rad/s, per
 joint, at most half the URDF velocity limit); integrated into a position reference that the
@@ -98,6 +109,7 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
 from touchloc.envs.contacts import contact_load, contacts, net_force, summary
+from touchloc.envs.fusion import ContactFusion
 from touchloc.envs.observation import ObservationLayout
 from touchloc.envs.obstacles import fcl_geometry, spawn
 from touchloc.envs.reward import TERMS, RewardWeights
@@ -113,6 +125,7 @@ from touchloc.envs.task import (
     support_radius,
 )
 from touchloc.localize import Localizer, RobotModel
+from touchloc.localize.estimate import Estimate
 from touchloc.localize.freespace import (
     TRAIL_MAX,
     TRAIL_STEP,
@@ -134,6 +147,9 @@ FALSE_ALARM = 1e-6  # per test, detector and localizer
 #: and the choice within a family of exact fits); a new env version takes the current one
 INDEX_VERSION = 3
 LOCALIZATION = ("estimate", "oracle", "none")
+#: whether the contact fields hold the fused estimate, per env version, unless ``fusion=`` says
+#: (off in v0 and v1: their results stay reproducible)
+FUSION_DEFAULT = {0: False, 1: False}
 START_MODES = ("detection", "motion")
 MAX_NOMINAL_RETRIES = 20
 #: the v1 floor's contact (N/m, N·s/m): the stiff end of benchmark.yaml's objects, damped
@@ -187,6 +203,8 @@ class RobotInfo:
     links: tuple[str, ...] = ()  # the base and the links, as ``arm_geometry`` takes them
     #: the robot.yaml's ``planner`` section (retreat_localized's tuning)
     planner: dict[str, Any] = field(default_factory=dict)
+    #: the contact fields hold the fused estimate of the current contact (``fusion=True``)
+    fusion: bool = False
 
     def make_localizer(self) -> Localizer:
         """A Localizer like the env's (same model, friction, noise and false-alarm rate)."""
@@ -313,7 +331,9 @@ class RecoveryEnv(gym.Env):
     ``reward_weights`` a :class:`RewardWeights`; ``obstacle_size`` (min, max) m of every
     obstacle dimension; ``strategy`` passed to the Localizer when given; ``width``/``height``
     of ``rgb_array`` frames; ``version`` 1 (the benchmark) or 0 (the original rules: see the
-    module docstring); ``difficulty`` (v1) 'nominal' or 'hard'.
+    module docstring); ``difficulty`` (v1) 'nominal' or 'hard'; ``fusion`` (``localization``
+    'estimate' only) the contact fields hold the fused estimate of the current contact
+    (module docstring; None: the version's default, :data:`FUSION_DEFAULT`).
 
     Parts: ``sim`` (:class:`Simulator`), ``robot`` (:class:`Robot`: ``arm`` and its velocity
     interface), ``sensing`` (:class:`Sensing`: τ̂ and detection each substep), ``task``
@@ -338,12 +358,13 @@ class RecoveryEnv(gym.Env):
         height: int = 360,
         version: int = 1,
         difficulty: str = "nominal",
+        fusion: bool | None = None,
     ) -> None:
         self._init_kwargs = dict(
             robot=robot, localization=localization, sensor=sensor, surface=surface,
             friction=friction, render_mode=render_mode, reward_weights=reward_weights,
             obstacle_size=obstacle_size, strategy=strategy, width=width, height=height,
-            version=version, difficulty=difficulty,
+            version=version, difficulty=difficulty, fusion=fusion,
         )
         rs = self.robot_spec = load_robot(robot)
         if version not in VERSIONS:
@@ -351,6 +372,14 @@ class RecoveryEnv(gym.Env):
         self.version = int(version)
         if localization not in LOCALIZATION:
             raise ValueError(f"localization must be one of {LOCALIZATION}, got {localization!r}")
+        if fusion is None:
+            fusion = FUSION_DEFAULT[self.version]
+        if not isinstance(fusion, bool | np.bool_):
+            raise ValueError(f"fusion must be True or False, got {fusion!r}")
+        if fusion and localization != "estimate":
+            raise ValueError("fusion=True fuses the localizer's estimates: it needs "
+                             f"localization='estimate', got {localization!r}")
+        self.fusion = bool(fusion)
         modes = type(self).metadata["render_modes"]
         if render_mode is not None and render_mode not in modes:
             raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
@@ -385,6 +414,7 @@ class RecoveryEnv(gym.Env):
         self.model = robot_model(self.arm.urdf, surface, in_plane=lz.in_plane, edges=lz.edges)
         self.localizer = (make_localizer(self.arm.urdf, self._localizer_kw)
                           if localization == "estimate" else None)
+        self.contact_fusion = ContactFusion(self.localizer) if self.fusion else None
         chain = self.model.chain
         if tuple(chain.joint_names) != tuple(self.arm.joint_names):
             raise RuntimeError(
@@ -425,7 +455,7 @@ class RecoveryEnv(gym.Env):
             layout=dict(self.layout), bodies=self.bodies,
             localizer=dict(self._localizer_kw),
             links=(self.arm.base_name, *self.arm.link_names), max_lead=self.robot.max_lead,
-            sensing=localization, planner=asdict(rs.planner),
+            sensing=localization, planner=asdict(rs.planner), fusion=self.fusion,
         )
         self._renderer = None
         self.obstacle = None  # the obstacle's body in the simulator
@@ -506,6 +536,8 @@ class RecoveryEnv(gym.Env):
             tau=np.zeros(self.arm.dof),
             free=FreeTrail(self.model.chain, self._frame_of),
         )
+        if self.contact_fusion is not None:
+            self.contact_fusion.reset()
         self.sensing.reset(seed=int(self.np_random.integers(2**62)))
         self.robot.track(scen.q_start)
         for _ in range(self.sensing.tare_steps):
@@ -699,18 +731,25 @@ class RecoveryEnv(gym.Env):
         if self.localization == "oracle" and ep.in_contact:
             tc = ep.true_contact
             self._set_contact(tc["link"], tc["p_W"], tc["n_W"], tc["force"], 1.0)
+        elif self.contact_fusion is not None:
+            self._show_estimate(self.contact_fusion.step(self.arm.q, ep.tau, ep.detected))
         elif self.localization == "estimate" and ep.detected:
-            est = self.localizer.localize(self.arm.q, ep.tau)
-            if est.localized:
-                # of the exact ties, the first whose obstacle side is not where the arm has
-                # been without touching anything (nor at the goal)
-                X = free_poses(ep.trail_X, ep.goal_X)
-                b = plausible(est.hypotheses, self.geometry.halfspaces, X)[0]
-                ep.last_estimate = est
-                ep.last_hypothesis = b
-                self._set_contact(b.link, b.point_world, b.normal_world,
-                                  float(np.linalg.norm(b.force_world)), b.confidence)
+            self._show_estimate(self.localizer.localize(self.arm.q, ep.tau))
         return recontact
+
+    def _show_estimate(self, est: Estimate | None) -> None:
+        """The contact fields from ``est`` (None, or not localized: they keep their value)."""
+        if est is None or not est.localized:
+            return
+        ep = self.episode
+        # of the exact ties, the first whose obstacle side is not where the arm has been
+        # without touching anything (nor at the goal)
+        X = free_poses(ep.trail_X, ep.goal_X)
+        b = plausible(est.hypotheses, self.geometry.halfspaces, X)[0]
+        ep.last_estimate = est
+        ep.last_hypothesis = b
+        self._set_contact(b.link, b.point_world, b.normal_world,
+                          float(np.linalg.norm(b.force_world)), b.confidence)
 
     def _sample_touch(self, was_in_contact: bool) -> bool:
         """v0: separation and re-contact from the control step's last substep; True on a

@@ -21,7 +21,8 @@ would drive a real robot.
   point in joint space (drawn from the episode: the same reset, the same via points), and
   retries with a new via point on each new detection, up to ``max_tries``.
 - ``retreat_localized``: move the localized contact point (the estimate made at the largest
-  force) along the estimated outward normal (backwards, away from the obstacle) through the
+  force; with the env's ``fusion``, the newest, placed where its link was at that force)
+  along the estimated outward normal (backwards, away from the obstacle) through the
   damped pseudo-inverse of its Jacobian, then plan a detour to the goal around a ball tangent
   to the surface at every contact it has localized, and follow it; a new contact adds a ball
   and starts over. Where a link's few joints leave exact ties spread over its surface, it
@@ -48,6 +49,7 @@ from typing import Any, Protocol
 import numpy as np
 from numba import njit
 
+from touchloc.envs.fusion import ContactFusion
 from touchloc.envs.recovery import RobotInfo, arm_geometry, robot_model
 from touchloc.localize.bodymaps import body_maps
 from touchloc.localize.freespace import TRAIL_STEP, extend_trail, free_poses, link_poses, plausible
@@ -125,6 +127,10 @@ def _path_time(path: list[np.ndarray]) -> float:
     of the limiting joint."""
     P = np.asarray(path)
     return float(np.abs(np.diff(P, axis=0)).max(axis=1).sum())
+
+
+#: which estimate of a contact retreat_localized keeps (its ``keep``)
+KEEPS = ("force", "newest")
 
 
 class Policy(Protocol):
@@ -391,6 +397,14 @@ class RetreatLocalized(Baseline):
     estimate that known free space leaves (:func:`~touchloc.localize.freespace.plausible`; at
     most ``max_hedge``, ``hedge_spacing`` m apart): a link with few joints leaves a family of
     equally good contact points, and the detour must clear all of them.
+
+    ``keep``: which of a contact's estimates the retreat and the ball use: ``"force"`` the one
+    made at the largest force (best signal-to-noise of a single sample), ``"newest"`` the
+    last, placed in the world where its link was at the largest force (the arm pressed
+    deepest there); default ``"newest"`` where the observation holds the fused estimate (the
+    env's ``fusion``, ``robot.fusion``: each fuses every sample of the contact before it),
+    else ``"force"``. With ``fusion`` the hedge fuses τ̂ the way the env does
+    (:class:`~touchloc.envs.fusion.ContactFusion`).
     """
 
     def __init__(self, robot: RobotInfo, radius: float | None = None, margin: float = 0.03,
@@ -399,8 +413,13 @@ class RetreatLocalized(Baseline):
                  slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
                  max_points: int = 192, widen: tuple[float, ...] = (1.0, np.pi),
                  hedge: bool | None = None, hedge_spacing: float = 0.08, max_hedge: int = 5,
-                 track_reference: bool | None = None,
+                 track_reference: bool | None = None, keep: str | None = None,
                  seed: int = 0) -> None:
+        if keep is None:
+            keep = "newest" if robot.fusion else "force"
+        if keep not in KEEPS:
+            raise ValueError(f"keep must be one of {KEEPS}, got {keep!r}")
+        self.keep = keep
         tuned = {**asdict(PlannerSpec()), **robot.planner}
         # ties are the estimate's: with the true contact (or none) observed, nothing to hedge
         self.hedge = bool(tuned["hedge"] if hedge is None else hedge) and \
@@ -409,8 +428,12 @@ class RetreatLocalized(Baseline):
                                     else track_reference)
         self.hedge_spacing = float(hedge_spacing)
         self.max_hedge = int(max_hedge)
+        #: with the env's fusion, the hedge's own localizer fuses the contact's samples too
+        self.contact_fusion: ContactFusion | None = None
         if self.hedge:
             self.localizer = robot.make_localizer()
+            if robot.fusion:
+                self.contact_fusion = ContactFusion(self.localizer)
             self.geometry = arm_geometry(robot.urdf, robot.links)
             ch = self.localizer.model.chain
             self._frame_of = {nm: ch.link_index(nm) for nm in self.geometry.links}
@@ -463,6 +486,10 @@ class RetreatLocalized(Baseline):
         self.trail: list[np.ndarray] = []  # configurations passed with the detector quiet
         self._trail_X: list[np.ndarray] = []  # their link poses
         self.rng = np.random.default_rng(self.seed)
+        self.q_touch: np.ndarray | None = None  # q of the contact's largest-force estimate
+        self._fused = None  # the hedge's fused estimate at this step (fusion only)
+        if self.contact_fusion is not None:
+            self.contact_fusion.reset()
 
     # -- kinematics ------------------------------------------------------------------------
     def _clear(self, Q: np.ndarray, shrink: float, stop_at_first: bool,
@@ -622,12 +649,22 @@ class RetreatLocalized(Baseline):
         if body < 0 or not np.any(o["n_W"]):
             return
         force = float(o["force"][0])
-        if self.contact is not None and force < self.contact[3]:
+        weaker = self.contact is not None and force < self.contact[3]
+        if weaker and self.keep == "force":
             return  # keep the estimate of this contact made at the largest force: best SNR
         p_W, n_W = o["p_W"].copy(), o["n_W"] / max(np.linalg.norm(o["n_W"]), 1e-9)
         X = forward_kinematics(self.chain, o["q"])[self.roots[body]]
-        self.contact = (body, p_W, n_W, force)
         self.p_B = X[:3, :3].T @ (p_W - X[:3, 3])
+        if weaker:
+            # the newest estimate says where on the link (a fused one fuses every sample of
+            # the contact before it), the configuration of the largest force where in the
+            # world (the arm pressed deepest into the obstacle there)
+            X0 = forward_kinematics(self.chain, self.q_touch)[self.roots[body]]
+            R0 = X0[:3, :3] @ X[:3, :3].T
+            p_W, n_W, force = X0[:3, :3] @ self.p_B + X0[:3, 3], R0 @ n_W, self.contact[3]
+        else:
+            self.q_touch = o["q"].copy()
+        self.contact = (body, p_W, n_W, force)
         if self.hedge:
             self.alts = self._ties(o, p_W)
 
@@ -641,15 +678,29 @@ class RetreatLocalized(Baseline):
 
     def _ties(self, o: dict[str, np.ndarray], p_W: np.ndarray) -> list:
         """(point, unit normal) of the estimate's other exact ties that known free space
-        leaves, ``hedge_spacing`` apart from each other and from ``p_W``."""
-        est = self.localizer.localize(o["q"], o["tau"], force=True)
+        leaves, ``hedge_spacing`` apart from each other and from ``p_W``; fused (the env's
+        ``fusion``): the fused estimate's ties, placed where their links were at the
+        configuration of the largest force, like the contact."""
+        if self.contact_fusion is None:
+            est = self.localizer.localize(o["q"], o["tau"], force=True)
+            hyps = est.hypotheses
+        else:
+            hyps = [] if self._fused is None or not self._fused.localized \
+                else self._fused.hypotheses
         X = free_poses(self._trail_X,
                        link_poses(self.localizer.model.chain, self._frame_of, o["goal"]))
+        if self.contact_fusion is not None:
+            ch = self.localizer.model.chain
+            X_now, X_touch = forward_kinematics(ch, np.stack([o["q"], self.q_touch]))
         out: list[tuple[np.ndarray, np.ndarray]] = []
-        for h in plausible(est.hypotheses, self.geometry.halfspaces, X):
+        for h in plausible(hyps, self.geometry.halfspaces, X):
             p = np.asarray(h.point_world, float)
+            n = np.asarray(h.normal_world, float)
+            if self.contact_fusion is not None:
+                k = ch.link_index(h.link)
+                R = X_touch[k, :3, :3] @ X_now[k, :3, :3].T
+                p, n = R @ (p - X_now[k, :3, 3]) + X_touch[k, :3, 3], R @ n
             if all(np.linalg.norm(p - x) > self.hedge_spacing for x in [p_W, *(a for a, _ in out)]):
-                n = np.asarray(h.normal_world, float)
                 out.append((p, n / max(float(np.linalg.norm(n)), 1e-9)))
         return out[: self.max_hedge]
 
@@ -690,6 +741,8 @@ class RetreatLocalized(Baseline):
         if self.hedge and not self.trail and self.q_start is not None:
             extend_trail(self.trail, self._trail_X, self.localizer.model.chain,
                          self._frame_of, self._nominal_trail(q), step=0.0)
+        if self.contact_fusion is not None:
+            self._fused = self.contact_fusion.step(q, o["tau"], bool(o["detected"][0]))
         if o["detected"][0]:
             if self.mode != "retreat":
                 self.mode = "retreat"

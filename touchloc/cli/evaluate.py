@@ -10,6 +10,7 @@ from pathlib import Path
 from touchloc.cli._common import (
     BASELINES,
     LOCALIZATIONS,
+    UsageError,
     check_env_id,
     env_help,
     positive_int,
@@ -36,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write every metric and the per-episode outcomes here as JSON")
     parser.add_argument("--difficulty", default=None,
                         help="v1 ids: nominal (default) or hard")
+    parser.add_argument("--fusion", action="store_true",
+                        help="localization estimate: the observation holds the fused estimate "
+                             "of the current contact (the env's fusion=True)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -44,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from touchloc.training.evaluate import baseline_factory, evaluate
 
     kw = {} if args.difficulty is None else {"difficulty": args.difficulty}
+    if args.fusion:
+        kw["fusion"] = True
 
     if args.policy is not None:
         from touchloc.training.policy import load_policy
@@ -51,6 +57,7 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy)
         # default: the sensing the policy was trained with
         loc = args.localization or policy.env_kwargs.get("localization", "estimate")
+        _check_fusion(args, loc)
         res = evaluate(args.env, policy, args.episodes, args.seed,
                        progress=not args.no_progress, name=policy.name, localization=loc,
                        **kw)
@@ -58,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         from touchloc.training.baselines import BASELINES as KNOWN
 
         loc = args.localization or KNOWN[args.baseline].localization
+        _check_fusion(args, loc)
         res = evaluate(args.env, baseline_factory(args.baseline), args.episodes, args.seed,
                        progress=not args.no_progress, name=args.baseline, localization=loc,
                        **kw)
@@ -68,6 +76,12 @@ def run(args: argparse.Namespace) -> int:
     else:
         print("(--json PATH writes every metric and the per-episode outcomes)")
     return 0
+
+
+def _check_fusion(args: argparse.Namespace, localization: str) -> None:
+    if args.fusion and localization != "estimate":
+        raise UsageError(f"--fusion fuses the localizer's estimates: it needs localization "
+                         f"estimate, not {localization}")
 
 
 def _pct(x: float | None) -> str:
@@ -87,6 +101,8 @@ def summary(res: dict) -> str:
     "-": the env does not report it, or no episode to take it over)."""
     n = res["episodes"]
     loc = res.get("env_kwargs", {}).get("localization", "default")
+    if res.get("env_kwargs", {}).get("fusion"):
+        loc += ", fused"
     wins = res["outcomes"].count("success")
 
     def rate(label: str, key: str, extra: str = "") -> str:
