@@ -21,21 +21,20 @@ would drive a real robot.
   point in joint space (drawn from the episode: the same reset, the same via points), and
   retries with a new via point on each new detection, up to ``max_tries``.
 - ``retreat_localized``: move the localized contact point (the estimate made at the largest
-  force; with the env's ``fusion``, the newest, placed where its link was at that force)
-  along the estimated outward normal (backwards, away from the obstacle) through the
-  damped pseudo-inverse of its Jacobian, then plan a detour to the goal around a ball tangent
-  to the surface at every contact it has localized, and follow it; a new contact adds a ball
-  and starts over. Where a link's few joints leave exact ties spread over its surface, it
-  localizes τ̂ itself and adds a ball behind every tie that known free space allows
-  (``hedge``, on for the planar arm). The planner is RRT-Connect in joint space (best of a
-  few runs, each shortcut) with a compiled check of control points that cover each collision
-  surface (their covering radius added to the clearance); via points are passed at full
-  speed, slowing only near a ball. Planning takes milliseconds to about a second of CPU.
-  With ``track_reference`` (on for the planar arm) it steers the env's position reference,
-  replayed from its own commands, instead of the arm: a heavy arm lags its reference by up
-  to ``max_lead``, and steering the arm overshoots every via point by that much. With
-  ``localization="none"`` it has no contact to retreat from or plan around, and does
-  ``blind_detour`` instead.
+  force; with the env's ``fusion``, a fused one) along the estimated outward normal
+  (backwards, away from the obstacle) through the damped pseudo-inverse of its Jacobian,
+  then plan a detour to the goal around a ball tangent to the surface at every contact it
+  has localized, and follow it; a new contact adds a ball and starts over. Where a link's
+  few joints leave exact ties spread over its surface, it localizes τ̂ itself and adds a
+  ball behind every tie that known free space allows (``hedge``, on for the planar arm). The
+  planner is RRT-Connect in joint space (best of a few runs, each shortcut) with a compiled
+  check of control points that cover each collision surface (their covering radius added to
+  the clearance); via points are passed at full speed, slowing only near a ball. Planning
+  takes milliseconds to about a second of CPU. With ``track_reference`` (on for the planar
+  arm) it steers the env's position reference, replayed from its own commands, instead of
+  the arm: a heavy arm lags its reference by up to ``max_lead``, and steering the arm
+  overshoots every via point by that much. With ``localization="none"`` it has no contact to
+  retreat from or plan around, and does ``blind_detour`` instead.
 - ``retreat_oracle``: the same on an env with ``localization="oracle"``.
 """
 
@@ -399,12 +398,13 @@ class RetreatLocalized(Baseline):
     equally good contact points, and the detour must clear all of them.
 
     ``keep``: which of a contact's estimates the retreat and the ball use: ``"force"`` the one
-    made at the largest force (best signal-to-noise of a single sample), ``"newest"`` the
-    last, placed in the world where its link was at the largest force (the arm pressed
-    deepest there); default ``"newest"`` where the observation holds the fused estimate (the
-    env's ``fusion``, ``robot.fusion``: each fuses every sample of the contact before it),
-    else ``"force"``. With ``fusion`` the hedge fuses τ̂ the way the env does
-    (:class:`~touchloc.envs.fusion.ContactFusion`).
+    made at the largest force (best signal-to-noise; on a fused observation, the env's
+    ``fusion``, it fuses every sample before it), ``"newest"`` the last one, placed in the
+    world where its link was at the largest force (the arm pressed deepest there). The
+    detector keeps firing for some steps after the arm has left the contact (the observer's
+    τ̂ decays): the last estimates then fit a lagging τ̂ at a configuration that has moved on,
+    which is why ``"force"`` is the default, fused or not. Where the observation is fused the
+    hedge fuses τ̂ the way the env does (:class:`~touchloc.envs.fusion.ContactFusion`).
     """
 
     def __init__(self, robot: RobotInfo, radius: float | None = None, margin: float = 0.03,
@@ -413,10 +413,8 @@ class RetreatLocalized(Baseline):
                  slow_within: float = 0.03, plans: int = 4, point_spacing: float = 0.02,
                  max_points: int = 192, widen: tuple[float, ...] = (1.0, np.pi),
                  hedge: bool | None = None, hedge_spacing: float = 0.08, max_hedge: int = 5,
-                 track_reference: bool | None = None, keep: str | None = None,
+                 track_reference: bool | None = None, keep: str = "force",
                  seed: int = 0) -> None:
-        if keep is None:
-            keep = "newest" if robot.fusion else "force"
         if keep not in KEEPS:
             raise ValueError(f"keep must be one of {KEEPS}, got {keep!r}")
         self.keep = keep
