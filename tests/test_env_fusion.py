@@ -4,6 +4,8 @@ ids keep it off (they stay as they were: tests/test_golden.py)."""
 
 from __future__ import annotations
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -175,3 +177,13 @@ def test_fusion_bad_input(capsys):
                  "--episodes", "1", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--fusion" in err[0] and "oracle" in err[0]
+
+
+def test_evaluate_runs_a_baseline_on_the_fused_estimate(tmp_path, capsys):
+    path = tmp_path / "m.json"
+    assert main(["evaluate", "--env", CHEAP, "--baseline", "retreat_localized", "--fusion",
+                 "--episodes", "1", "--seed", str(PERSISTENT_SEED), "--no-progress",
+                 "--json", str(path)]) == 0
+    assert "(localization estimate, fused)" in capsys.readouterr().out
+    assert json.loads(path.read_text())["env_kwargs"] == {"localization": "estimate",
+                                                          "fusion": True}
