@@ -63,6 +63,12 @@ TIE_RANK = 5
 FLAT_FACES = 256
 #: barycentric step at which the fused shared-point search stops (:func:`fusion.fused_refine`)
 FUSED_MIN_STEP = 1e-3
+#: whitened; shared-point fits this close to the best are polished (:func:`fusion.fused_refine`)
+FUSED_POLISH = 4.0
+#: a fused answer refines this many faces in relaxed order first, then 4× more while its best
+#: shared-point fit is not certified, up to FUSED_REFINE_MAX (docs/DESIGN.md §3.15)
+FUSED_REFINE = 32
+FUSED_REFINE_MAX = 128
 
 
 class Localizer:
@@ -147,7 +153,7 @@ class Localizer:
         refine_tol: float = 1e-6,
         warm_up: bool = True,
         fusion_window: int = 10,
-        fusion_move: float = 0.005,
+        fusion_move: float = 0.002,
         restart_rate: float = 1e-3,
     ) -> None:
         if strategy not in STRATEGIES:
@@ -321,8 +327,8 @@ class Localizer:
         start-up in a fresh process, ~0.3–1 s: its caches, ``__pycache__`` beside the
         modules, hold the machine code, not the loaded state; the constructor calls it for
         the hierarchical search). Two throwaway queries (a
-        push on one face of the last body, and a τ no single contact explains); the particle
-        filter is reset afterwards."""
+        push on one face of the last body, and a τ no single contact explains), then two
+        fused updates of the push; the fusion and the particle filter are reset afterwards."""
         n = self.model.n_joints
         q = np.zeros(n)
         k = int(self.index.bodies[-1])
@@ -336,7 +342,16 @@ class Localizer:
         g = np.zeros(1, dtype=np.int64)
         r2, beta = self.solve_faces(g)
         self.refine_faces(g, r2, beta)
-        self.reset()
+        # and the fusion's kernels (update), in a window of two whose buffers are let go
+        W, self.fusion_window = self.fusion_window, 2
+        try:
+            self.reset()
+            for dq in (0.0, 0.05):
+                self.update(q + dq, tau, force=True)
+        finally:
+            self.fusion_window = W
+            self._fusion = None
+            self.reset()
 
     def update(self, q: np.ndarray, tau: np.ndarray, force: bool = False,
                region: bool = True) -> Estimate:
@@ -580,8 +595,13 @@ class Localizer:
             sp = np.searchsorted(need, sel)
             sel_args = (sel, r2[sel], beta[sp])
         nb = float(rs[len(top)]) if len(rs) > len(top) else np.inf
+        cand = None
+        if self._sm is not None and len(self._live_arr) > 1:
+            def cand(k: int):
+                n_c, bound = self._fused_candidates(rs, len(rs), np.inf, band, k)
+                return order[:n_c], rs[:n_c], self.solve_faces(order[:n_c])[1], bound
         return self._finish(stat, top, r2[top], beta[pos], n_tie, sel_args, reg, lo, lo, stats,
-                            next_bound=nb)
+                            next_bound=nb, cand=cand)
 
     def _hierarchical(self, stat: float, region: bool = True) -> Estimate:
         ix = self.index
@@ -590,7 +610,12 @@ class Localizer:
         band = self._band(stat)
         thr = self._thr
         # one face more than the top when refining: the best face outside it bounds them all
-        self._search(ix.roots, self.n_hypotheses + int(self.refine), want, band)
+        fused = self._sm is not None and len(self._live_arr) > 1
+        # one face more than the top when refining: the best face outside it bounds them all;
+        # a fused answer refines the first FUSED_REFINE faces (and needs the one past them)
+        k_min = self.n_hypotheses + int(self.refine)
+        self._search(ix.roots, max(k_min, FUSED_REFINE + 1) if fused and self.refine else k_min,
+                     want, band)
         n_emit, size, expanded, solves, status, n_cells, _, solves_exact = (int(v) for v in c)
         if status == bnb.BUDGET or n_emit == 0:
             # a buffer ran out (never seen on real meshes): the reference answer instead
@@ -641,16 +666,35 @@ class Localizer:
                                cell_points=cpts)
         else:
             reg = self._empty_region()
+        cand = None
+        if fused:
+            first = (g, r2, beta, n_emit, float(self._scr.hk[0]) if size else np.inf)
+
+            def cand(k: int, first=first):
+                cg, cr2, cb, ne, past = first
+                if ne < k + 1 and np.isfinite(past):
+                    # more faces out in exact order: the exact phase only, its bounds kept
+                    self._search(ix.roots, k + 1, False, band)
+                    ne, sz = int(self._scr.counters[0]), int(self._scr.counters[1])
+                    slots = self._scr.emit[:ne]
+                    cg, cr2 = self._scr.pool_face[slots], self._scr.pool_r2[slots]
+                    cb = self._scr.pool_beta[slots]
+                    past = float(self._scr.hk[0]) if sz else np.inf
+                n_c, bound = self._fused_candidates(cr2, ne, past, band, k)
+                return cg[:n_c], cr2[:n_c], cb[:n_c], bound
         return self._finish(stat, g[top], r2[top], beta[top], n_tie, sel_args, reg, lo, hi,
-                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb)
+                            stats, points=tuple(p[:n_top] for p in pts), next_bound=nb,
+                            cand=cand)
 
     def _search(self, roots, k_min, want_region, band):
+        # the budgets count NNLS solves, and a node first met costs one per sample
+        per = 1 if self._sm is None else len(self._live_arr)
         lim = bnb.Limits(
             k_min=int(k_min), tie_cap=int(k_min + MAX_TIES), tie_rank=TIE_RANK,
             region_thr=float(self._thr), band_rel=float(band),
             want_region=bool(want_region), region_res=float(self.region_resolution),
-            max_region=int(self.max_region), region_solves=int(self.region_budget),
-            family_solves=int(self.family_budget))
+            max_region=int(self.max_region), region_solves=int(self.region_budget) * per,
+            family_solves=int(self.family_budget) * per)
         if self._sm is None:
             bnb.branch_and_bound(self._problem, self._nodes, roots, lim, self._scr)
         else:
@@ -797,7 +841,8 @@ class Localizer:
         if K and self._sm is not None and len(self._live_arr) > 1:
             fusion.fused_refine(self._problem, self._sm, self._live_arr, g,
                                 np.ascontiguousarray(r2, dtype=float), self._refine_band,
-                                FUSED_MIN_STEP, out, p_B, f_B, done)
+                                FUSED_MIN_STEP, self.refine_iters, FUSED_POLISH, out, p_B, f_B,
+                                done)
         elif K:
             # one sample (fused or not): its own single-point refinement
             refine_faces(self._problem, g, np.ascontiguousarray(beta, dtype=float),
@@ -826,12 +871,40 @@ class Localizer:
                                                   side="right")), g[0])
         return self._first_entry(hyps, n_tie)
 
+    def _fused_candidates(self, r2, n_emit, bound_past, band, k):
+        """How many faces a fused answer refines: the first ``k`` in relaxed order (``r2``:
+        the faces out in that order, ``n_emit`` of them, then ``bound_past`` a lower bound of
+        the rest), less those tied with the first face past them (both searches order exact
+        ties their own way); and the least relaxed residual past them."""
+        n_c = min(k, n_emit)
+        past = float(r2[n_c]) if n_emit > n_c else bound_past
+        n_c = int(np.searchsorted(r2[:n_c], past - band, side="left"))
+        return n_c, (float(r2[n_c]) if n_emit > n_c else bound_past)
+
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
-                stats, points=None, next_bound=np.inf) -> Estimate:
+                stats, points=None, next_bound=np.inf, cand=None) -> Estimate:
         hyps = self._first_entry(self._hyps(top, top_r2, top_beta, points),
                                  min(n_tie, len(top)))
         optimum = hyps[0]
-        if self.refine:
+        if self.refine and cand is not None:
+            # several samples: the relaxation lets each one's force move over the face, far
+            # looser than one τ's on large faces, so the refinement goes on in relaxed order
+            # until no face left can beat the best shared-point fit (or the cap)
+            k = FUSED_REFINE
+            while True:
+                cg, cr2, cbeta, bound = cand(k)
+                ref = self._refined(cg, cr2, cbeta) if len(cg) else []
+                if (ref and ref[0].residual <= bound) or k >= FUSED_REFINE_MAX \
+                        or not np.isfinite(bound):
+                    break
+                k *= 4
+            if not ref:
+                ref = hyps[:1]
+            done = {(h.body, h.face) for h in ref}
+            hyps = ref + [h for h in hyps if (h.body, h.face) not in done]
+            stats["refine_certified"] = float(ref[0].residual <= bound)
+            stats["refined"] = float(len(ref))
+        elif self.refine:
             # the faces of the top whose relaxed fit is below the best face outside it
             # (next_bound, exact in both searches), so that exact ties across the cut (a
             # family of exact fits) leave none of them to chance: the same faces refined by
