@@ -669,7 +669,11 @@ class Localizer:
             reg = self._empty_region()
         cand = None
         if fused:
-            first = (g, r2, beta, n_emit, float(self._scr.hk[0]) if size else np.inf)
+            # the faces out are in exact order below the least cell: a cell's faces were
+            # not fitted, and faces past its key may have come out before them
+            hidden = float(ckey.min()) if len(ckey) else np.inf
+            past = min(float(self._scr.hk[0]) if size else np.inf, hidden)
+            first = (g, r2, beta, int(np.searchsorted(r2, hidden, side="left")), past)
 
             def cand(k: int, first=first):
                 cg, cr2, cb, ne, past = first
@@ -874,13 +878,13 @@ class Localizer:
 
     def _fused_candidates(self, r2, n_emit, bound_past, band, k):
         """How many faces a fused answer refines: the first ``k`` in relaxed order (``r2``:
-        the faces out in that order, ``n_emit`` of them, then ``bound_past`` a lower bound of
-        the rest), less those tied with the first face past them (both searches order exact
+        the faces out in that order, ``n_emit`` of them, ``bound_past`` a lower bound of the
+        faces not out), less those tied with the first face past them (both searches order exact
         ties their own way); and the least relaxed residual past them."""
         n_c = min(k, n_emit)
-        past = float(r2[n_c]) if n_emit > n_c else bound_past
+        past = min(float(r2[n_c]) if n_emit > n_c else np.inf, bound_past)
         n_c = int(np.searchsorted(r2[:n_c], past - band, side="left"))
-        return n_c, (float(r2[n_c]) if n_emit > n_c else bound_past)
+        return n_c, min(float(r2[n_c]) if n_emit > n_c else np.inf, bound_past)
 
     def _finish(self, stat, top, top_r2, top_beta, n_tie, sel, region, lo, hi,
                 stats, points=None, next_bound=np.inf, cand=None) -> Estimate:
