@@ -88,6 +88,16 @@ def fused_solve_faces(P, sm, live, gs, r2, beta, r2s):
 
 
 @njit(cache=True)
+def _torsion(Mb, n, kappa, tn):
+    """The soft contact's torsion column κ·M_m n (6,) of a reduced map ``Mb`` (6, 6) about the
+    normal ``n`` (3,) into ``tn``; zeros without torsion (``kappa`` 0)."""
+    for r in range(6):
+        tn[r] = 0.0
+        if kappa > 0.0:
+            tn[r] = kappa * (Mb[r, 3] * n[0] + Mb[r, 4] * n[1] + Mb[r, 5] * n[2])
+
+
+@njit(cache=True)
 def _shared_point(sm, live, b, g, T, D, nrm, kappa, l1, l2, tn, An, x, norms, res, w, pas,
                   blk, idx, Lm, y, z, act, nact):
     # Σ over samples of the single-point fit at barycentric (l1, l2) of face g on body b,
@@ -101,11 +111,7 @@ def _shared_point(sm, live, b, g, T, D, nrm, kappa, l1, l2, tn, An, x, norms, re
             val += sm.perp2[s, b]
             continue
         Mb = sm.Mr[s, b]
-        for r in range(6):
-            tn[r] = 0.0
-            if soft:
-                tn[r] = kappa * (Mb[r, 3] * nrm[g, 0] + Mb[r, 4] * nrm[g, 1]
-                                 + Mb[r, 5] * nrm[g, 2])
+        _torsion(Mb, nrm[g], kappa, tn)
         v, nact[i] = _point_fit(Mb, sm.t[s, b], T, l1, l2, D, tn, soft, m, An, x, norms, res,
                                 w, pas, blk, idx, Lm, y, z, act[i], nact[i])
         val += v + sm.perp2[s, b]
@@ -135,11 +141,7 @@ def _shared_step(sm, live, b, g, T, D, nrm, kappa, l1, l2, tn, An, x, norms, res
             continue
         Mb = sm.Mr[s, b]
         tb = sm.t[s, b]
-        for r in range(6):
-            tn[r] = 0.0
-            if soft:
-                tn[r] = kappa * (Mb[r, 3] * nrm[g, 0] + Mb[r, 4] * nrm[g, 1]
-                                 + Mb[r, 5] * nrm[g, 2])
+        _torsion(Mb, nrm[g], kappa, tn)
         v, nact[i] = _point_fit(Mb, tb, T, l1, l2, D, tn, soft, m, An, x, norms, res, w, pas,
                                 blk, idx, Lm, y, z, act[i], nact[i])
         val += v + sm.perp2[s, b]
@@ -316,11 +318,7 @@ def fused_refine(P, sm, live, gs, lower, margin, min_step, iters, polish, r2, p_
             f_B[k, i] = 0.0
         if sm.rank[s, b] > 0:
             Mb = sm.Mr[s, b]
-            for i in range(6):
-                tn[i] = 0.0
-                if soft:
-                    tn[i] = kappa * (Mb[i, 3] * nrm[g, 0] + Mb[i, 4] * nrm[g, 1]
-                                     + Mb[i, 5] * nrm[g, 2])
+            _torsion(Mb, nrm[g], kappa, tn)
             _point_fit(Mb, sm.t[s, b], T, l1, l2, D, tn, soft, m, An, x, norms, res, w, pas,
                        blk, idx, Lm, y, z, act[S - 1], 0)
             step = 2 if soft else 1
