@@ -120,7 +120,8 @@ class Localizer:
     :param fusion_window: samples of one contact :meth:`update` fuses at most (the oldest
         leaves first, so a contact that slides is followed).
     :param fusion_move: rad; a sample whose q is within this (largest joint change) of the
-        last one kept adds little: it replaces that one instead of being added.
+        last one kept adds no information on the point: it is not kept, only tested for a new
+        contact.
     :param restart_rate: false-restart rate of :meth:`update`'s new-contact test (per sample,
         on a contact that persists).
     """
@@ -392,14 +393,15 @@ class Localizer:
         else:
             if not (detected or force):
                 return self._empty(stat, t0)
-            if self._keep(q, stat):
+            kept = self._keep(q, stat)
+            if kept:
                 est = self._fused(stat, region)
                 self._last = (est, self._g_opt)
             else:
                 # nothing new on the point: the answer stands, the sample is only tested
                 est = dataclasses.replace(self._last[0], stats=dict(self._last[0].stats))
             est.stats["restarted"] = 0.0
-            if self._ns > 1 or est is not self._last[0]:
+            if not (kept and self._ns == 1):
                 # the new contact test: the sample against the fused optimum (the best of its
                 # exact ties, which the searches order their own way), then alone
                 r_new = float(self.solve_faces(self._last[1])[0].min())

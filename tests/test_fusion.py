@@ -112,7 +112,7 @@ def test_samples_kept(curved_locs):
     kb = int(loc.index.bodies[c["bi"]])
     tau = truth_tau(loc.model, c, kb)[0]
     loc.reset()
-    # the arm still: each sample replaces the last one
+    # the arm still: a sample adds nothing on the point and is not kept
     for _ in range(3):
         assert loc.update(c["q"], tau, force=True).n_samples == 1
     # moving: one more per sample, up to the window, then the oldest leaves
