@@ -118,9 +118,11 @@ from touchloc.envs.sensing import Sensing
 from touchloc.envs.sim import Simulator, display_available
 from touchloc.envs.task import (
     GOAL_TOL,
+    TASKS,
     VERSIONS,
     ArmGeometry,
     RecoveryTask,
+    RetreatTask,
     Scenario,
     support_radius,
 )
@@ -333,7 +335,9 @@ class RecoveryEnv(gym.Env):
     of ``rgb_array`` frames; ``version`` 1 (the benchmark) or 0 (the original rules: see the
     module docstring); ``difficulty`` (v1) 'nominal' or 'hard'; ``fusion`` (``localization``
     'estimate' only) the contact fields hold the fused estimate of the current contact
-    (module docstring; None: the version's default, :data:`FUSION_DEFAULT`).
+    (module docstring; None: the version's default, :data:`FUSION_DEFAULT`); ``task``
+    'recovery' (reach the goal) or 'retreat' (clear the obstacle:
+    :class:`~touchloc.envs.task.RetreatTask`, v1 only).
 
     Parts: ``sim`` (:class:`Simulator`), ``robot`` (:class:`Robot`: ``arm`` and its velocity
     interface), ``sensing`` (:class:`Sensing`: τ̂ and detection each substep), ``task``
@@ -359,16 +363,23 @@ class RecoveryEnv(gym.Env):
         version: int = 1,
         difficulty: str = "nominal",
         fusion: bool | None = None,
+        task: str = "recovery",
     ) -> None:
         self._init_kwargs = dict(
             robot=robot, localization=localization, sensor=sensor, surface=surface,
             friction=friction, render_mode=render_mode, reward_weights=reward_weights,
             obstacle_size=obstacle_size, strategy=strategy, width=width, height=height,
-            version=version, difficulty=difficulty, fusion=fusion,
+            version=version, difficulty=difficulty, fusion=fusion, task=task,
         )
         rs = self.robot_spec = load_robot(robot)
         if version not in VERSIONS:
             raise ValueError(f"version must be one of {VERSIONS}, got {version!r}")
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        if task == "retreat" and version < 1:
+            raise ValueError("task='retreat' is a v1 task (it is judged at every physics "
+                             f"step); got version={version!r}")
+        self.task_name = task
         self.version = int(version)
         if localization not in LOCALIZATION:
             raise ValueError(f"localization must be one of {LOCALIZATION}, got {localization!r}")
@@ -388,7 +399,6 @@ class RecoveryEnv(gym.Env):
             self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
         self.localization = localization
         self.render_mode = render_mode
-        self.weights = reward_weights or RewardWeights()
         self._closed = False
 
         self.sim = Simulator(gui=render_mode == "human")
@@ -422,11 +432,12 @@ class RecoveryEnv(gym.Env):
                 f"localizer's model {chain.joint_names}"
             )
         self.geometry = arm_geometry(self.arm.urdf, [self.arm.base_name, *self.arm.link_names])
-        self.task = RecoveryTask(
+        self.task = (RetreatTask if task == "retreat" else RecoveryTask)(
             rs, chain, self.arm.lower, self.arm.upper, self.arm.has_limits,
             self.geometry, self.arm.base_name, obstacle_size=obstacle_size,
-            reward_weights=self.weights, version=version, difficulty=difficulty,
+            reward_weights=reward_weights, version=version, difficulty=difficulty,
         )
+        self.weights = self.task.weights  # the task's default unless reward_weights says
         self.floor: int | None = None
         if self.task.floor is not None:
             self.floor = self.sim.add_floor(self.task.floor)
@@ -500,15 +511,25 @@ class RecoveryEnv(gym.Env):
             raise ValueError(f"unknown reset options {sorted(options)}; known: ['start']")
         if start not in START_MODES:
             raise ValueError(f"options['start'] must be one of {START_MODES}, got {start!r}")
+        retreat = self.task_name == "retreat"
         for _ in range(MAX_NOMINAL_RETRIES):
             self._begin(self.task.sample(self.np_random))
-            if start == "motion" or self._run_nominal():
+            if start == "motion":
+                break
+            # the retreat starts from an impact the arm survived: one that damaged before
+            # any action scores the detector, which the recovery ids do, not the policy
+            if self._run_nominal() and not (retreat and self.episode.damage):
                 break
         else:
             raise RuntimeError(
-                f"the nominal motion never triggered the detector in {MAX_NOMINAL_RETRIES} "
-                "scenarios; the sensor noise model may be too pessimistic"
+                f"no scenario in {MAX_NOMINAL_RETRIES} draws gave a detection"
+                + (" without damage at the impact" if retreat else "")
+                + "; the sensor noise model may be too pessimistic"
             )
+        if self.task_name == "retreat":
+            # the retreat's reward counts clearance gained from the detection on (the
+            # recovery ids keep the start's clearance here, as their rollouts always have)
+            self.episode.clear = self._clearance()
         self._ready = True
         obs = self._observe()
         info = self._info(dict.fromkeys(TERMS, 0.0))
@@ -902,9 +923,19 @@ class RecoveryEnv(gym.Env):
             self._np_random = rng
 
 
+def episode_steps(robot: str | Path, task: str = "recovery") -> int:
+    """Control steps an episode of ``task`` on ``robot`` may last: the robot.yaml's
+    ``task.max_episode_steps`` for the recovery, ``benchmark.yaml``'s
+    ``retreat.max_episode_steps`` for the retreat."""
+    if task == "retreat":
+        return benchmark_rules().retreat.max_episode_steps
+    return load_robot(robot).task.max_episode_steps
+
+
 def make_recovery(robot: str | Path, **kwargs: Any) -> gym.Env:
-    """Entry point of ``touchloc/Recovery-v0``: a :class:`RecoveryEnv` of ``robot`` (a shipped
-    name or the path of a robot.yaml; the other keywords are RecoveryEnv's) truncated at its
-    robot.yaml's ``task.max_episode_steps`` (a registration cannot know it in advance)."""
+    """Entry point of ``touchloc/Recovery-v0``/``-v1`` and ``touchloc/Retreat-v1``: a
+    :class:`RecoveryEnv` of ``robot`` (a shipped name or the path of a robot.yaml; the other
+    keywords are RecoveryEnv's) truncated at :func:`episode_steps` (a registration cannot
+    know it in advance)."""
     env = RecoveryEnv(robot=robot, **kwargs)
-    return TimeLimit(env, env.robot_spec.task.max_episode_steps)
+    return TimeLimit(env, episode_steps(robot, env.task_name))

@@ -71,3 +71,11 @@ def reward_terms(
         "success": w.success * float(success),
         "damage": -w.damage * float(damage),
     }
+
+
+def retreat_weights(clearance: float) -> RewardWeights:
+    """The retreat task's weights: :class:`RewardWeights`' force, clearance, re-contact,
+    success and damage, the clearance counted up to the task's ``clearance`` m; no
+    ``retreat`` term (it reads the env's contact estimate, so the reward would differ between
+    localization modes) and no ``progress`` (there is no goal to approach)."""
+    return RewardWeights(clearance_cap=float(clearance), retreat=0.0, progress=0.0)

@@ -26,6 +26,14 @@ Outcome of a control step (:meth:`RecoveryTask.outcome`): damage when the contac
 above the robot's ``force_limit`` or a joint is at its position limit; success out of contact,
 every joint within ``GOAL_TOL`` of the goal, without damage; either ends the episode. The
 reward's terms and weights: :mod:`touchloc.envs.reward`.
+
+The retreat task (:class:`RetreatTask`, the ``touchloc/<Robot>Retreat-v1`` ids) draws the same
+scenarios and judges a shorter goal: from the detection, a true clearance of
+``benchmark.yaml``'s ``retreat.clearance`` from the obstacle, out of contact, with no
+re-contact and no damage (success ends the episode; so do a re-contact and damage); the
+episode is truncated at ``retreat.max_episode_steps``. Its reward (:func:`~touchloc.envs.reward.
+retreat_weights`) is made of ground truth only (clearance gained, force, re-contact, success,
+damage), so it is the same under every ``localization``.
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from touchloc.envs.obstacles import Box, Cylinder, Shape, Sphere, fcl_geometry, link_surfaces
-from touchloc.envs.reward import RewardWeights, reward_terms
+from touchloc.envs.reward import RewardWeights, retreat_weights, reward_terms
 from touchloc.envs.scenarios import smoothstep
 from touchloc.localize.freespace import hull_halfspaces
 from touchloc.localize.kinematics import forward_kinematics
@@ -47,6 +55,8 @@ from touchloc.meshes import RobotSpec
 from touchloc.meshes.benchmark import BenchmarkRules, benchmark_rules
 
 SHAPES = ("box", "sphere", "cylinder")
+#: the tasks an env can pose: recover to the goal, or retreat from the obstacle
+TASKS = ("recovery", "retreat")
 VERSIONS = (0, 1)
 FLOOR_CLEARANCE = 0.01  # m the nominal path keeps from the floor (v1)
 STRATIFIED_ATTEMPTS = 10  # v1: times task.obstacle.max_attempts for the drawn target link
@@ -547,3 +557,35 @@ class RecoveryTask:
                     target_link=target, first_link=first, s_contact=s_c, attempts=attempt,
                 )
         return "path misses"
+
+
+class RetreatTask(RecoveryTask):
+    """The retreat task (module docstring): :class:`RecoveryTask`'s scenarios, judged by
+    the clearance reached instead of the goal. v1 only (it is judged at every physics
+    step); ``retreat_clearance`` m is ``benchmark.yaml``'s ``retreat.clearance``."""
+
+    def __init__(self, *args, reward_weights: RewardWeights | None = None,
+                 version: int = 1, **kwargs) -> None:
+        if version < 1:
+            raise ValueError(f"the retreat task is a v1 task, got version={version!r}")
+        rules = benchmark_rules().retreat
+        super().__init__(*args, reward_weights=reward_weights or retreat_weights(
+            rules.clearance), version=version, **kwargs)
+        self.retreat_clearance = rules.clearance
+
+    def outcome(self, scenario: Scenario, q: np.ndarray, force: float, in_contact: bool,
+                d_goal_before: float, clear_before: float, clear: float,
+                retreat_speed: float, recontact: bool, damage: str | None = None,
+                settled: bool = True) -> Outcome:
+        """Judge a control step as :meth:`RecoveryTask.outcome` does, on the retreat's goal:
+        success is ``clear`` ≥ ``retreat_clearance`` m out of contact, with no damage and no
+        ``recontact``; a re-contact ends the episode too. The goal, ``settled`` and
+        ``retreat_speed`` play no part."""
+        if damage is None:
+            damage = self.damage(force, q)
+        success = (clear >= self.retreat_clearance and not in_contact and not damage
+                   and not recontact)
+        terms = reward_terms(self.weights, force, clear_before, clear, retreat_speed, 0.0,
+                             recontact, success, bool(damage))
+        return Outcome(terms, float(sum(terms.values())), success, damage,
+                       success or bool(damage) or bool(recontact))

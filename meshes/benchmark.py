@@ -36,6 +36,16 @@ class Difficulty:
 
 
 @dataclass(frozen=True)
+class Retreat:
+    """The retreat task (``touchloc/<Robot>Retreat-v1``): success is a true ``clearance`` m
+    from the obstacle within ``max_episode_steps`` control steps of the detection, with no
+    re-contact and no damage."""
+
+    clearance: float
+    max_episode_steps: int
+
+
+@dataclass(frozen=True)
 class BenchmarkRules:
     """Everything ``benchmark.yaml`` sets (units: s, rad/s, N, N/m, kg)."""
 
@@ -51,6 +61,7 @@ class BenchmarkRules:
     object_stiffness: tuple[float, float]
     speed_scale: tuple[float, float]
     difficulty: dict[str, Difficulty]
+    retreat: Retreat
 
 
 _RULES: BenchmarkRules | None = None
@@ -109,13 +120,17 @@ def parse_rules(data: object, file: str = "<dict>") -> BenchmarkRules:
     if "nominal" not in difficulty:
         dd.fail("nominal", "missing (required level)")
     dd.done()
+    rt = r.sub("retreat", required=True)
+    retreat = Retreat(clearance=rt.number("clearance", positive=True),
+                      max_episode_steps=rt.integer("max_episode_steps", minimum=1))
+    rt.done()
     r.done()
     return BenchmarkRules(
         settle_speed=settle_speed, settle_time=settle_time, separation_time=separation_time,
         human_share=human_share, transient_factor=transient_factor,
         transient_time=transient_time, damping_ratio=damping_ratio, damping_mass=damping_mass,
         regions=regions, object_stiffness=object_stiffness, speed_scale=speed_scale,
-        difficulty=difficulty,
+        difficulty=difficulty, retreat=retreat,
     )
 
 

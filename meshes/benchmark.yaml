@@ -55,3 +55,12 @@ speed_scale: [0.5, 1.5]
 difficulty:
   nominal: {size: null, elongation: [1.0, 1.0], clearance: null, s_hit: [0.3, 0.7], sensor: null}
   hard: {size: [0.04, 0.40], elongation: [1.0, 3.0], clearance: 0.01, s_hit: [0.5, 0.8], sensor: harsh}
+
+# The retreat task (touchloc/<Robot>Retreat-v1): from the moment of detection, get the arm a
+# true clearance from the obstacle within the horizon, never touching it again, force under
+# the limits throughout. Issue 17's definition: 5 cm within "a second or two"; 1.5 s is the
+# model choice between them. Steps are the envs' 20 ms control steps, as in robot.yaml's
+# task.max_episode_steps.
+retreat:
+  clearance: 0.05         # m
+  max_episode_steps: 75   # 1.5 s

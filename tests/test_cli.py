@@ -60,6 +60,7 @@ def test_help_lists_match_the_library():
     from touchloc.training.config import LOCALIZATIONS
 
     assert _common.ENV_IDS == touchloc.envs.ENV_IDS
+    assert _common.RETREAT_IDS == touchloc.envs.RETREAT_IDS
     assert _common.BASELINES == tuple(sorted(BASELINES))
     assert set(_common.LOCALIZATIONS) == set(LOCALIZATIONS)
     assert bench_mesh.STRATS == STRATS

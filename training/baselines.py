@@ -277,6 +277,36 @@ class Reflex(Baseline):
         return np.clip(qd / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
 
 
+class ReflexRetreat(Reflex):
+    """The torque reflex that keeps retreating: q̇ = ``gain`` · τ̂ while the detector fires
+    (as :class:`Reflex`), and once it is quiet, the last reflex direction at ``speed``,
+    for the rest of the episode, instead of resuming the goal (a new detection takes over
+    again). The scripted retreat-task baseline that reads no contact estimate: ``q``,
+    ``tau`` and ``detected`` only."""
+
+    def reset(self, info: dict[str, Any] | None = None) -> None:
+        super().reset(info)
+        self.direction: np.ndarray | None = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        o = np.asarray(obs, float)
+        lay = self.robot.layout
+        q, tau = o[lay["q"]], o[lay["tau"]]
+        vmax = self.speed * self.robot.max_speed
+        if o[lay["detected"]][0] > 0.5 and np.any(tau):
+            qd = self.gain * tau
+            self.direction = qd / np.max(np.abs(qd) / vmax)  # at speed, its direction kept
+            scale = np.max(np.abs(qd) / vmax)
+            if scale > 1.0:
+                qd = qd / scale
+        elif self.direction is not None:
+            qd = self.direction.copy()
+        else:
+            return np.zeros(self.robot.dof, np.float32)
+        qd[((q < self.lo + 0.1) & (qd < 0)) | ((q > self.hi - 0.1) & (qd > 0))] = 0.0
+        return np.clip(qd / self.robot.max_speed, -1.0, 1.0).astype(np.float32)
+
+
 def episode_seed(seed: int, info: dict[str, Any] | None) -> np.random.SeedSequence:
     """A seed sequence of ``seed`` and the episode (its reset ``info``'s ``q_start``): the same
     reset gives the same draws, different scenarios different ones."""
@@ -807,6 +837,7 @@ BASELINES: dict[str, type[Baseline]] = {
     "reverse": Reverse,
     "safe_position": SafePosition,
     "reflex": Reflex,
+    "reflex_retreat": ReflexRetreat,
     "blind_detour": BlindDetour,
     "retreat_localized": RetreatLocalized,
     "retreat_oracle": RetreatOracle,

@@ -8,12 +8,15 @@ from typing import NoReturn
 
 # The ids and baseline names shown in help texts. Importing touchloc.envs (PyBullet, numba) to
 # list them would cost seconds and print PyBullet's banner on every --help;
-# tests/test_cli.py checks these against touchloc.envs.ENV_IDS and training's BASELINES.
+# tests/test_cli.py checks these against touchloc.envs' ENV_IDS and RETREAT_IDS and training's
+# BASELINES.
 ENV_IDS = ("touchloc/CurvedArmRecovery-v1", "touchloc/PandaRecovery-v1",
            "touchloc/PlanarArmRecovery-v1", "touchloc/CurvedArmRecovery-v0",
            "touchloc/PandaRecovery-v0", "touchloc/PlanarArmRecovery-v0")
-BASELINES = ("blind_detour", "reflex", "retreat_localized", "retreat_oracle", "reverse",
-             "safe_position", "stop")
+RETREAT_IDS = ("touchloc/CurvedArmRetreat-v1", "touchloc/PandaRetreat-v1",
+               "touchloc/PlanarArmRetreat-v1")
+BASELINES = ("blind_detour", "reflex", "reflex_retreat", "retreat_localized", "retreat_oracle",
+             "reverse", "safe_position", "stop")
 LOCALIZATIONS = ("estimate", "oracle", "none")
 
 
@@ -85,7 +88,7 @@ def override(text: str) -> tuple[str, object]:
 
 
 def env_help(what: str = "env id") -> str:
-    return f"{what}: " + ", ".join(ENV_IDS)
+    return f"{what}: " + ", ".join(ENV_IDS + RETREAT_IDS)
 
 
 def check_env_id(env_id: str) -> str:
@@ -95,9 +98,9 @@ def check_env_id(env_id: str) -> str:
 
     import touchloc.envs
 
-    if env_id not in touchloc.envs.ENV_IDS and env_id not in gym.registry:
-        raise UsageError(f"unknown env id {env_id!r}; ids are "
-                         + ", ".join(touchloc.envs.ENV_IDS))
+    known = touchloc.envs.ENV_IDS + touchloc.envs.RETREAT_IDS
+    if env_id not in known and env_id not in gym.registry:
+        raise UsageError(f"unknown env id {env_id!r}; ids are " + ", ".join(known))
     return env_id
 
 
