@@ -90,3 +90,35 @@ def test_sweep_2x2_on_local_ray_then_compare(tmp_path, capsys):
     rows = json.loads((out / "compare.json").read_text())
     assert len(rows) == 2 and all(sorted(r["seeds"]) == [0, 1] for r in rows)
     assert "learning_rate=0.001" in text and "learning_rate=0.0003" in text
+    assert (out / "curves.png").stat().st_size > 0
+
+
+def test_learning_curves_are_each_configs_seeds_at_common_steps(tmp_path):
+    """Mean and range over seeds at the steps every seed evaluated; a failed trial is
+    missing, not a zero."""
+    def run(name, steps, success):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "metrics.json").write_text(json.dumps(
+            {"eval_timesteps": steps, "eval_success_rate": success}))
+        return str(d)
+
+    trials = [
+        {"config": {"localization": "none"}, "seed": 0, "status": "ok",
+         "run_dir": run("n0", [10, 20, 30], [0.0, 0.1, 0.2])},
+        {"config": {"localization": "none"}, "seed": 1, "status": "ok",
+         "run_dir": run("n1", [10, 20], [0.2, 0.5])},
+        {"config": {"localization": "none"}, "seed": 2, "status": "error", "run_dir": None},
+        {"config": {"localization": "estimate"}, "seed": 0, "status": "ok",
+         "run_dir": run("e0", [10, 20], [0.5, 0.9])},
+    ]
+    summary = {"env": ENV, "algo": "ppo", "trials": trials}
+    none, est = sweep.learning_curves(summary)
+    assert none["config"] == {"localization": "none"} and none["missing"] == 1
+    assert none["timesteps"] == [10, 20] and none["seeds"] == [0, 1]
+    np.testing.assert_allclose(none["mean"], [0.1, 0.3])
+    np.testing.assert_allclose(none["low"], [0.0, 0.1])
+    np.testing.assert_allclose(none["high"], [0.2, 0.5])
+    np.testing.assert_allclose(est["mean"], [0.5, 0.9])
+    path = sweep.plot_curves(summary, tmp_path / "c.png", references={"reflex": 0.4})
+    assert path.stat().st_size > 0

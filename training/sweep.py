@@ -6,7 +6,9 @@ Ray runs the trials on a local Ray (one trial per ``n_envs`` CPUs) or, given ``a
 running Ray cluster: the same call, no code change (every node needs touchloc installed, and
 ``out`` should be a filesystem every node sees, else each run directory stays on its node).
 ``<out>/summary.json`` lists every trial's config, seed, final evaluation success, final
-evaluation return and run directory; :func:`table` groups it by config for ``touchloc compare``.
+evaluation return and run directory; :func:`table` groups it by config for ``touchloc compare``,
+and :func:`learning_curves` / :func:`plot_curves` draw each config's evaluations over training
+(mean and range over its seeds: the ablation's figure).
 
 Ray is imported inside :func:`run_sweep` only: the core package and ``touchloc --help`` never
 load it. ``localization`` may be swept like a config key (``{"localization": [...]}``): it is
@@ -282,3 +284,62 @@ def markdown(summary: Mapping[str, Any]) -> str:
         lines.append(f"| {cfg} | {len(r['seeds'])} | {per} | {mean} | {pooled} | {ret} | "
                      f"{r['errors']} |")
     return "\n".join(lines) + "\n"
+
+
+def learning_curves(summary: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """Per swept config, the evaluations its seeds' runs made during training (each run's
+    ``metrics.json``): ``timesteps`` (k,) env steps at which every seed evaluated,
+    ``success`` (seeds, k) success rates, and their ``mean``, ``low`` and ``high`` over seeds
+    (k,); a step some seed did not evaluate at is left out. Runs that failed or left no
+    ``metrics.json`` are not in the curve (``missing`` counts them)."""
+    import numpy as np
+
+    groups: dict[str, dict[str, Any]] = {}
+    for t in summary["trials"]:
+        key = json.dumps(t["config"], sort_keys=True)
+        g = groups.setdefault(key, {"config": t["config"], "runs": [], "missing": 0})
+        metrics = Path(t.get("run_dir") or "") / "metrics.json"
+        if t.get("status") != "ok" or not metrics.is_file():
+            g["missing"] += 1
+            continue
+        m = json.loads(metrics.read_text())
+        g["runs"].append((t["seed"], m.get("eval_timesteps", []), m.get("eval_success_rate", [])))
+    out = []
+    for g in groups.values():
+        runs = g.pop("runs")
+        common = sorted(set.intersection(*(set(r[1]) for r in runs))) if runs else []
+        succ = np.array([[dict(zip(r[1], r[2]))[x] for x in common] for r in runs], float)
+        succ = succ.reshape(len(runs), len(common))
+        g.update(seeds=[r[0] for r in runs], timesteps=common, success=succ,
+                 mean=succ.mean(0) if runs else np.zeros(0),
+                 low=succ.min(0) if runs else np.zeros(0),
+                 high=succ.max(0) if runs else np.zeros(0))
+        out.append(g)
+    return out
+
+
+def plot_curves(summary: Mapping[str, Any], path: str | Path,
+                references: Mapping[str, float] | None = None) -> Path:
+    """:func:`learning_curves` in one figure: per config its seeds' mean evaluation success
+    over training, the band their range; ``references`` (label → success rate, e.g. a
+    scripted baseline's) as dashed lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for i, c in enumerate(learning_curves(summary)):
+        label = ", ".join(f"{k}={v}" for k, v in c["config"].items()) or "(base)"
+        x = c["timesteps"]
+        ax.plot(x, c["mean"], "o-", color=f"C{i}", label=f"{label} ({len(c['seeds'])} seeds)")
+        ax.fill_between(x, c["low"], c["high"], color=f"C{i}", alpha=0.2)
+    for j, (name, rate) in enumerate((references or {}).items()):
+        ax.axhline(rate, color=f"C{7 + j}", ls="--", lw=1, label=name)
+    ax.set(xlabel="training env steps", ylabel="evaluation success rate", ylim=(-0.02, 1.02),
+           title=f"{summary['env']} {summary['algo'].upper()}: mean and range over seeds")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)

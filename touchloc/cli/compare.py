@@ -1,6 +1,7 @@
 """``touchloc compare``: runs :func:`touchloc.training.compare.compare`, prints its markdown
 table and writes it as markdown, CSV, JSON and a bar plot; ``touchloc compare SWEEP_DIR``
-tabulates a ``touchloc sweep`` directory instead (:func:`touchloc.training.sweep.table`)."""
+tabulates a ``touchloc sweep`` directory instead (:func:`touchloc.training.sweep.table`) and
+draws its learning curves (:func:`touchloc.training.sweep.plot_curves`)."""
 
 from __future__ import annotations
 
@@ -92,6 +93,7 @@ def _sweep(path) -> int:
     out = path if path.is_dir() else path.parent
     (out / "compare.md").write_text(md)
     (out / "compare.json").write_text(json.dumps(sweep.table(summary), indent=2) + "\n")
+    sweep.plot_curves(summary, out / "curves.png")
     print(md)
-    print(f"wrote {out / 'compare.md'}, {out / 'compare.json'}")
+    print(f"wrote {out / 'compare.md'}, {out / 'compare.json'}, {out / 'curves.png'}")
     return 0

@@ -58,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="CPUs of the local Ray (default: all); ignored with --address")
     parser.add_argument("--eval-episodes", type=positive_int, default=20,
                         help="episodes of each run's final evaluation")
+    parser.add_argument("--eval-freq", type=positive_int, default=None,
+                        help="env steps between evaluations, for learning curves "
+                             "(default: one evaluation, at the end)")
     parser.add_argument("--imitation", action="store_true",
                         help="use the config's imitation section (default: PPO from scratch)")
 
@@ -76,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     summary = sweep.run_sweep(
         args.env, args.algo, args.seeds, sets, args.timesteps, args.out, address=args.address,
         config=config, n_envs=args.n_envs, num_cpus=args.cpus,
-        eval_episodes=args.eval_episodes, imitation=None if args.imitation else False,
+        eval_episodes=args.eval_episodes, eval_freq=args.eval_freq,
+        imitation=None if args.imitation else False,
         log=lambda m: print(m, file=sys.stderr, flush=True))
     print(sweep.markdown(summary))
     failed = [t for t in summary["trials"] if t["status"] != "ok"]
