@@ -122,3 +122,31 @@ def test_learning_curves_are_each_configs_seeds_at_common_steps(tmp_path):
     np.testing.assert_allclose(est["mean"], [0.5, 0.9])
     path = sweep.plot_curves(summary, tmp_path / "c.png", references={"reflex": 0.4})
     assert path.stat().st_size > 0
+
+
+def test_heldout_pools_each_configs_seeds_and_reuses_kept_evaluations(tmp_path, capsys):
+    """Kept held-out files are read, not re-run (these runs have no model to run); the pooled
+    rate is over every seed's episodes; compare prints and writes the table."""
+    trials = []
+    for loc, seed, outcomes in (("none", 0, ["success", "damage"]),
+                                ("none", 1, ["success", "success"]),
+                                ("estimate", 0, ["success", "success"])):
+        d = tmp_path / "runs" / f"{loc}-{seed}"
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps({"eval_timesteps": [8],
+                                                    "eval_success_rate": [0.5]}))
+        sweep.heldout_path(d, 2, 500).write_text(json.dumps({"outcomes": outcomes}))
+        trials.append({"config": {"localization": loc}, "seed": seed, "status": "ok",
+                       "run_dir": str(d), "final_success": 0.5, "final_mean_reward": 0.0,
+                       "eval_episodes": 2})
+    summary = {"env": ENV, "algo": "ppo", "timesteps": 8, "seeds": [0, 1], "trials": trials}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    none, est = sweep.heldout(summary, 2, 500, progress=False)
+    assert none["success"] == [0.5, 1.0] and none["pooled_success"] == pytest.approx(0.75)
+    assert none["pooled_episodes"] == 4 and none["pooled_ci95"][0] < 0.75 < none["pooled_ci95"][1]
+    assert est["pooled_success"] == 1.0
+    assert main(["compare", str(tmp_path), "--heldout", "2", "--heldout-seed", "500"]) == 0
+    out = capsys.readouterr().out
+    assert "75.0 %" in out and "episodes 500–501" in out
+    assert json.loads((tmp_path / "heldout.json").read_text())[0]["pooled_episodes"] == 4
+    assert main(["compare", "--env", ENV, "--heldout", "2"]) == 2

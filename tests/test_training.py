@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -242,6 +243,41 @@ def test_shipped_policy_success_matches_its_claim(path):
     k_min = next(k for k in range(EPISODES + 1) if _binom_cdf(k, EPISODES, lo) > ALPHA)
     k_max = next(k for k in range(EPISODES + 1) if 1 - _binom_cdf(k, EPISODES, hi) <= ALPHA)
     assert k_min <= wins <= k_max, (path.name, claim, (lo, hi), res["outcomes"])
+
+
+def _evaluated() -> list:
+    return [p for p in _shipped() if (p / "evaluation.json").is_file()]
+
+
+REPLAY = 10  # episodes of a shipped policy's quoted evaluation replayed
+REPLAY_TOL = 1  # episodes whose outcome may differ (float differences across machines)
+
+
+def test_every_retreat_task_ships_an_evaluated_policy():
+    from touchloc.envs import RETREAT_IDS
+
+    envs = {SB3Policy(p).env_id for p in _evaluated()}
+    assert set(RETREAT_IDS) <= envs
+
+
+@pytest.mark.parametrize("path", _evaluated(), ids=lambda p: p.name)
+def test_shipped_policy_reproduces_the_evaluation_the_readme_quotes(path):
+    """A shipped policy's ``evaluation.json`` (``touchloc evaluate --json``: 200 held-out
+    episodes, each one's outcome) is the figure training/README.md quotes on the policy's row,
+    and its first REPLAY episodes, run again here, end the same way (at most REPLAY_TOL
+    differ). Budget: about 1 s an episode."""
+    from touchloc.training.evaluate import evaluate
+
+    quoted = json.loads((path / "evaluation.json").read_text())
+    rate = f"{100 * quoted['success_rate']:.1f} %"
+    readme = (Path(__file__).parents[1] / "training" / "README.md").read_text()
+    rows = [ln for ln in readme.splitlines() if f"`{path.name}`" in ln and rate in ln]
+    assert rows, f"training/README.md quotes no row for {path.name} with {rate}"
+    policy = SB3Policy(path)
+    res = evaluate(policy.env_id, policy, REPLAY, seed=quoted["seed"], progress=False,
+                   name=policy.name, **policy.env_kwargs)
+    differ = sum(a != b for a, b in zip(res["outcomes"], quoted["outcomes"][:REPLAY]))
+    assert differ <= REPLAY_TOL, (path.name, res["outcomes"], quoted["outcomes"][:REPLAY])
 
 
 def test_timesteps_round_up_to_whole_rollouts_and_say_so(tmp_path):

@@ -8,7 +8,9 @@ running Ray cluster: the same call, no code change (every node needs touchloc in
 ``<out>/summary.json`` lists every trial's config, seed, final evaluation success, final
 evaluation return and run directory; :func:`table` groups it by config for ``touchloc compare``,
 and :func:`learning_curves` / :func:`plot_curves` draw each config's evaluations over training
-(mean and range over its seeds: the ablation's figure).
+(mean and range over its seeds: the ablation's figure). :func:`heldout` evaluates every
+trial's final model on the same held-out episodes (``touchloc compare DIR --heldout N``), the
+figure to report: a run's own evaluations are few and on the seeds it was selected by.
 
 Ray is imported inside :func:`run_sweep` only: the core package and ``touchloc --help`` never
 load it. ``localization`` may be swept like a config key (``{"localization": [...]}``): it is
@@ -343,3 +345,68 @@ def plot_curves(summary: Mapping[str, Any], path: str | Path,
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def heldout_path(run_dir: str | Path, episodes: int, seed: int) -> Path:
+    """Where :func:`heldout` keeps a run's held-out evaluation (``touchloc evaluate --json``'s
+    content): ``<run>/heldout-s<seed>-n<episodes>.json``."""
+    return Path(run_dir) / f"heldout-s{int(seed)}-n{int(episodes)}.json"
+
+
+def heldout(summary: Mapping[str, Any], episodes: int, seed: int,
+            progress: bool = True) -> list[dict[str, Any]]:
+    """Every ok trial's final model on episodes ``seed`` … ``seed + episodes - 1`` (the same
+    for every trial; a file from an earlier call, :func:`heldout_path`, is reused), grouped
+    by config: per seed its success, and the success over all its seeds' episodes pooled
+    with its 95 % Wilson interval."""
+    from touchloc.training.evaluate import evaluate
+    from touchloc.training.policy import load_policy
+
+    rows: dict[str, dict[str, Any]] = {}
+    for t in summary["trials"]:
+        key = json.dumps(t["config"], sort_keys=True)
+        row = rows.setdefault(key, {"config": t["config"], "seeds": [], "success": [],
+                                    "k": 0, "n": 0, "outcomes": {}})
+        if t.get("status") != "ok" or not t.get("run_dir"):
+            continue
+        path = heldout_path(t["run_dir"], episodes, seed)
+        if path.is_file():
+            res = json.loads(path.read_text())
+        else:
+            policy = load_policy(t["run_dir"])
+            res = evaluate(policy.env_id, policy, episodes, seed, progress=progress,
+                           name=policy.name, **policy.env_kwargs)
+            path.write_text(json.dumps(res, indent=2) + "\n")
+        wins = sum(o == "success" for o in res["outcomes"])
+        row["seeds"].append(t["seed"])
+        row["success"].append(wins / len(res["outcomes"]))
+        row["outcomes"][t["seed"]] = res["outcomes"]
+        row["k"] += wins
+        row["n"] += len(res["outcomes"])
+    out = []
+    for row in rows.values():
+        k, n = row.pop("k"), row.pop("n")
+        row["pooled_success"] = k / n if n else math.nan
+        row["pooled_ci95"] = list(wilson(k, n))
+        row["pooled_episodes"] = n
+        out.append(row)
+    return out
+
+
+def heldout_markdown(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
+                     episodes: int, seed: int) -> str:
+    """:func:`heldout`'s rows as a markdown table."""
+    lines = [f"Held out: {summary['env']} {summary['algo'].upper()}, each run's final model on "
+             f"episodes {seed}–{seed + episodes - 1}",
+             "",
+             "| config | seeds | success per seed | pooled (95 % CI) |",
+             "|---|---|---|---|"]
+    for r in rows:
+        cfg = ", ".join(f"{k}={v}" for k, v in r["config"].items()) or "(base)"
+        per = " / ".join(f"{100 * x:.1f} %" for x in r["success"]) or "—"
+        lo, hi = r["pooled_ci95"]
+        pooled = ("—" if math.isnan(r["pooled_success"]) else
+                  f"{100 * r['pooled_success']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
+                  f"(n {r['pooled_episodes']})")
+        lines.append(f"| {cfg} | {len(r['seeds'])} | {per} | {pooled} |")
+    return "\n".join(lines) + "\n"

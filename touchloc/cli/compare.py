@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--difficulty", default=None,
                         help="v1 ids: nominal (default) or hard")
+    parser.add_argument("--heldout", type=positive_int, default=None, metavar="N",
+                        help="with SWEEP_DIR: also evaluate every trial's final model on N "
+                             "held-out episodes (the same for all; kept in each run directory)")
+    parser.add_argument("--heldout-seed", type=int, default=100_000,
+                        help="the held-out episodes' first seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -52,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     if args.sweep is not None:
-        return _sweep(Path(args.sweep))
+        return _sweep(Path(args.sweep), args.heldout, args.heldout_seed, not args.no_progress)
+    if args.heldout is not None:
+        raise UsageError("--heldout evaluates a sweep's runs: give SWEEP_DIR")
     if args.env is None:
         raise UsageError("give --env ID (or a sweep directory)")
     check_env_id(args.env)
@@ -83,14 +90,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep(path) -> int:
+def _sweep(path, heldout: int | None, seed: int, progress: bool) -> int:
     import json
 
     from touchloc.training import sweep
 
-    summary = sweep.load_summary(path)
+    try:
+        summary = sweep.load_summary(path)
+    except FileNotFoundError as e:
+        raise UsageError(str(e)) from None
     md = sweep.markdown(summary)
     out = path if path.is_dir() else path.parent
+    if heldout is not None:
+        rows = sweep.heldout(summary, heldout, seed, progress=progress)
+        md += "\n" + sweep.heldout_markdown(summary, rows, heldout, seed)
+        (out / "heldout.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out / "compare.md").write_text(md)
     (out / "compare.json").write_text(json.dumps(sweep.table(summary), indent=2) + "\n")
     sweep.plot_curves(summary, out / "curves.png")
