@@ -145,8 +145,15 @@ def test_heldout_pools_each_configs_seeds_and_reuses_kept_evaluations(tmp_path, 
     assert none["success"] == [0.5, 1.0] and none["pooled_success"] == pytest.approx(0.75)
     assert none["pooled_episodes"] == 4 and none["pooled_ci95"][0] < 0.75 < none["pooled_ci95"][1]
     assert est["pooled_success"] == 1.0
-    assert main(["compare", str(tmp_path), "--heldout", "2", "--heldout-seed", "500"]) == 0
+    (tmp_path / "heldout-stop-s500-n2.json").write_text(
+        json.dumps({"outcomes": ["damage", "success"]}))
+    assert main(["compare", str(tmp_path), "--heldout", "2", "--heldout-seed", "500",
+                 "--baselines", "stop"]) == 0
     out = capsys.readouterr().out
     assert "75.0 %" in out and "episodes 500–501" in out
-    assert json.loads((tmp_path / "heldout.json").read_text())[0]["pooled_episodes"] == 4
+    assert "| baseline=stop | 1 | 50.0 % |" in out
+    rows = json.loads((tmp_path / "heldout.json").read_text())
+    assert [r["pooled_episodes"] for r in rows] == [4, 2, 2]
     assert main(["compare", "--env", ENV, "--heldout", "2"]) == 2
+    assert main(["compare", str(tmp_path), "--baselines", "stop"]) == 2
+    assert main(["compare", str(tmp_path), "--heldout", "2", "--baselines", "magic"]) == 2

@@ -393,6 +393,33 @@ def heldout(summary: Mapping[str, Any], episodes: int, seed: int,
     return out
 
 
+def heldout_baselines(summary: Mapping[str, Any], names: Sequence[str], episodes: int,
+                      seed: int, out: str | Path, progress: bool = True) -> list[dict[str, Any]]:
+    """Scripted baselines on :func:`heldout`'s episodes of the sweep's env, each under the
+    localization it is meant for, as rows like :func:`heldout`'s (config
+    ``{"baseline": name}``); kept in ``out/heldout-<name>-s<seed>-n<episodes>.json``."""
+    from touchloc.training.baselines import BASELINES
+    from touchloc.training.evaluate import baseline_factory, evaluate
+
+    rows = []
+    for name in names:
+        if name not in BASELINES:
+            raise ValueError(f"unknown baseline {name!r}; baselines are {sorted(BASELINES)}")
+        path = Path(out) / f"heldout-{name}-s{int(seed)}-n{int(episodes)}.json"
+        if path.is_file():
+            res = json.loads(path.read_text())
+        else:
+            res = evaluate(summary["env"], baseline_factory(name), episodes, seed,
+                           progress=progress, name=name,
+                           localization=BASELINES[name].localization)
+            path.write_text(json.dumps(res, indent=2) + "\n")
+        k, n = sum(o == "success" for o in res["outcomes"]), len(res["outcomes"])
+        rows.append({"config": {"baseline": name}, "seeds": ["-"], "success": [k / n],
+                     "outcomes": {"-": res["outcomes"]}, "pooled_success": k / n,
+                     "pooled_ci95": list(wilson(k, n)), "pooled_episodes": n})
+    return rows
+
+
 def heldout_markdown(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any]],
                      episodes: int, seed: int) -> str:
     """:func:`heldout`'s rows as a markdown table."""

@@ -57,7 +57,12 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     if args.sweep is not None:
-        return _sweep(Path(args.sweep), args.heldout, args.heldout_seed, not args.no_progress)
+        names = [] if args.baselines is None else [b for b in args.baselines.split(",") if b]
+        bad = [b for b in names if b not in BASELINES]
+        if bad:
+            raise UsageError(f"unknown baseline(s) {bad}; baselines are {', '.join(BASELINES)}")
+        return _sweep(Path(args.sweep), args.heldout, args.heldout_seed, names,
+                      not args.no_progress)
     if args.heldout is not None:
         raise UsageError("--heldout evaluates a sweep's runs: give SWEEP_DIR")
     if args.env is None:
@@ -90,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep(path, heldout: int | None, seed: int, progress: bool) -> int:
+def _sweep(path, heldout: int | None, seed: int, baselines: list[str], progress: bool) -> int:
     import json
 
     from touchloc.training import sweep
@@ -101,13 +106,25 @@ def _sweep(path, heldout: int | None, seed: int, progress: bool) -> int:
         raise UsageError(str(e)) from None
     md = sweep.markdown(summary)
     out = path if path.is_dir() else path.parent
+    references = {}
+    if baselines and heldout is None:
+        raise UsageError("--baselines with SWEEP_DIR runs them on the held-out episodes: "
+                         "give --heldout N")
     if heldout is not None:
         rows = sweep.heldout(summary, heldout, seed, progress=progress)
+        try:
+            extra = sweep.heldout_baselines(summary, baselines, heldout, seed, out,
+                                            progress=progress)
+        except ValueError as e:
+            raise UsageError(str(e)) from None
+        references = {f"{r['config']['baseline']} (held out)": r["pooled_success"]
+                      for r in extra}
+        rows += extra
         md += "\n" + sweep.heldout_markdown(summary, rows, heldout, seed)
         (out / "heldout.json").write_text(json.dumps(rows, indent=2) + "\n")
     (out / "compare.md").write_text(md)
     (out / "compare.json").write_text(json.dumps(sweep.table(summary), indent=2) + "\n")
-    sweep.plot_curves(summary, out / "curves.png")
+    sweep.plot_curves(summary, out / "curves.png", references=references)
     print(md)
     print(f"wrote {out / 'compare.md'}, {out / 'compare.json'}, {out / 'curves.png'}")
     return 0
