@@ -293,3 +293,35 @@ def test_evaluate_reads_an_rl_zoo3_run(tmp_path, capsys):
     assert main(["evaluate", "--env", env_id, "--policy", str(run), "--episodes", "1",
                  "--no-progress"]) == 0
     assert "touchloc-PlanarArmRecovery-v0_1" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("given, passed", [(None, True), ("none", None), ("NONE", None),
+                                           ("my.yaml", "my.yaml")])
+@pytest.mark.parametrize("command", ["sweep", "bench train"])
+def test_config_default_is_the_shipped_config(monkeypatch, tmp_path, command, given, passed):
+    """Without --config, sweep and bench train hand the training the shipped config (True),
+    never SB3's defaults; only ``--config none`` asks for those."""
+    from touchloc.bench import train as bt
+    from touchloc.training import sweep
+
+    seen = {}
+
+    def fake_sweep(*args, config, **kw):
+        seen["config"] = config
+        return {"env": "x", "algo": "ppo", "timesteps": 1, "seeds": [0], "trials": [],
+                "wall_s": 0.0}
+
+    def fake_bench(*args, **kw):
+        seen["config"] = args[6]
+        return {"steps_per_s": {}, "speedup": {}}
+
+    monkeypatch.setattr(sweep, "run_sweep", fake_sweep)
+    monkeypatch.setattr(sweep, "markdown", lambda s: "")
+    monkeypatch.setattr(bt, "run", fake_bench)
+    argv = (["sweep", "--seeds", "1", "--timesteps", "64", "--out", str(tmp_path)]
+            if command == "sweep" else ["bench", "train", "--timesteps", "64"])
+    argv += ["--env", "touchloc/PlanarArmRetreat-v1"]
+    if given is not None:
+        argv += ["--config", given]
+    main(argv)
+    assert seen["config"] == passed

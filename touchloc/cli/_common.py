@@ -87,6 +87,15 @@ def override(text: str) -> tuple[str, object]:
     return key.strip(), value(raw)
 
 
+def config_choice(text: str | None) -> str | bool | None:
+    """A ``--config`` value as the training functions take it: not given, the shipped config
+    for the env and algo (``True``); ``none`` (any case), SB3's defaults (``None``); else the
+    path."""
+    if text is None:
+        return True
+    return None if text.lower() == "none" else text
+
+
 def env_help(what: str = "env id") -> str:
     return f"{what}: " + ", ".join(ENV_IDS + RETREAT_IDS)
 

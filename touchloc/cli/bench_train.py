@@ -9,6 +9,7 @@ from pathlib import Path
 from touchloc.cli._common import (
     UsageError,
     check_env_id,
+    config_choice,
     env_help,
     nonnegative_int,
     override,
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"unknown algo {args.algo!r}; choose ppo or sac")
     from touchloc.bench import train as bt
 
-    config = None if str(args.config).lower() == "none" else (args.config or True)
+    config = config_choice(args.config)
     head = (f"{'n_envs':>6s} {'ahead':>5s} {'steps':>7s} {'learn s':>8s} {'steps/s':>8s} "
             f"{'rollout s':>9s} {'update s':>8s} {'main cpu s':>10s} {'workers cpu s':>13s} "
             f"{'load':>5s}")

@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import argparse
 
-from touchloc.cli._common import UsageError, check_env_id, env_help, positive_int, value
+from touchloc.cli._common import (
+    UsageError,
+    check_env_id,
+    config_choice,
+    env_help,
+    positive_int,
+    value,
+)
 
 HELP = "train every config x seed as a Ray Tune trial, locally or on a Ray cluster (sweep extra)"
 
@@ -75,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("a key is swept twice; give all its values in one --set")
     from touchloc.training import sweep
 
-    config = None if str(args.config).lower() == "none" else (args.config or True)
+    config = config_choice(args.config)
     summary = sweep.run_sweep(
         args.env, args.algo, args.seeds, sets, args.timesteps, args.out, address=args.address,
         config=config, n_envs=args.n_envs, num_cpus=args.cpus,
