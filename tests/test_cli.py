@@ -297,12 +297,13 @@ def test_evaluate_reads_an_rl_zoo3_run(tmp_path, capsys):
 
 @pytest.mark.parametrize("given, passed", [(None, True), ("none", None), ("NONE", None),
                                            ("my.yaml", "my.yaml")])
-@pytest.mark.parametrize("command", ["sweep", "bench train"])
+@pytest.mark.parametrize("command", ["train", "sweep", "bench train"])
 def test_config_default_is_the_shipped_config(monkeypatch, tmp_path, command, given, passed):
-    """Without --config, sweep and bench train hand the training the shipped config (True),
-    never SB3's defaults; only ``--config none`` asks for those."""
+    """Without --config, train, sweep and bench train hand the training the shipped config
+    (True), never SB3's defaults; only ``--config none`` asks for those."""
     from touchloc.bench import train as bt
     from touchloc.training import sweep
+    from touchloc.training import train as tr
 
     seen = {}
 
@@ -317,9 +318,16 @@ def test_config_default_is_the_shipped_config(monkeypatch, tmp_path, command, gi
 
     monkeypatch.setattr(sweep, "run_sweep", fake_sweep)
     monkeypatch.setattr(sweep, "markdown", lambda s: "")
+    def fake_train(*args, config, **kw):
+        seen["config"] = config
+        (tmp_path / "metrics.json").write_text("{}")
+        return tmp_path
+
     monkeypatch.setattr(bt, "run", fake_bench)
-    argv = (["sweep", "--seeds", "1", "--timesteps", "64", "--out", str(tmp_path)]
-            if command == "sweep" else ["bench", "train", "--timesteps", "64"])
+    monkeypatch.setattr(tr, "train", fake_train)
+    argv = {"train": ["train", "--out", str(tmp_path)],
+            "sweep": ["sweep", "--seeds", "1", "--timesteps", "64", "--out", str(tmp_path)],
+            "bench train": ["bench", "train", "--timesteps", "64"]}[command]
     argv += ["--env", "touchloc/PlanarArmRetreat-v1"]
     if given is not None:
         argv += ["--config", given]

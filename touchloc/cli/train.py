@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import argparse
 
-from touchloc.cli._common import LOCALIZATIONS, env_help, nonnegative_int, override, positive_int
+from touchloc.cli._common import (
+    LOCALIZATIONS,
+    config_choice,
+    env_help,
+    nonnegative_int,
+    override,
+    positive_int,
+)
 
 HELP = "train a recovery policy with stable-baselines3 (needs the train extra)"
 
@@ -15,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--algo", default="ppo", help="ppo or sac")
     parser.add_argument("--config", default=None,
                         help="YAML config (default: training/configs/<Env>-<algo>.yaml if "
-                             "shipped, else SB3's defaults)")
+                             "shipped, else SB3's defaults); 'none' for SB3's defaults")
     parser.add_argument("--timesteps", type=positive_int, default=None,
                         help="override the config's n_timesteps; rounded up to whole rollouts "
                              "(PPO: n_steps × n_envs), which is what SB3 runs, and said so")
@@ -63,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = train(
         args.env,
         args.algo,
-        config=args.config if args.config else True,
+        config=config_choice(args.config),
         timesteps=args.timesteps,
         seed=args.seed,
         out=args.out,
