@@ -141,7 +141,8 @@ def test_shipped_configs_are_valid():
         env, algo = re.fullmatch(r"(.+-v\d+)-(ppo|sac)(?:-[a-z]+)?", path.stem).groups()
         cfg = cfgmod.load(path, algo, f"touchloc/{env}")
         cfgmod.algo_kwargs(cfg)
-        assert cfg.n_envs <= 2  # the shared 2-core machine
+        # None: one env per core; a fixed count must fit the shared 2-core machine
+        assert cfg.n_envs is None or cfg.n_envs <= 2
 
 
 def _planar_train(out):
