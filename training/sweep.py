@@ -266,6 +266,20 @@ def table(summary: Mapping[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _config_label(config: Mapping[str, Any]) -> str:
+    """A swept config as a table cell: ``key=value, ...``, or ``(base)`` for none."""
+    return ", ".join(f"{k}={v}" for k, v in config.items()) or "(base)"
+
+
+def _pooled_cell(row: Mapping[str, Any]) -> str:
+    """A row's pooled success with its 95 % Wilson interval and episode count."""
+    if math.isnan(row["pooled_success"]):
+        return "—"
+    lo, hi = row["pooled_ci95"]
+    return (f"{100 * row['pooled_success']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
+            f"(n {row['pooled_episodes']})")
+
+
 def markdown(summary: Mapping[str, Any]) -> str:
     """:func:`table` as a markdown table."""
     lines = [f"Sweep: {summary['env']} {summary['algo'].upper()}, {summary['timesteps']} "
@@ -275,12 +289,9 @@ def markdown(summary: Mapping[str, Any]) -> str:
              "mean return | errors |",
              "|---|---|---|---|---|---|---|"]
     for r in table(summary):
-        cfg = ", ".join(f"{k}={v}" for k, v in r["config"].items()) or "(base)"
+        cfg = _config_label(r["config"])
         per = " / ".join(f"{100 * x:.0f} %" for x in r["success"]) or "—"
-        lo, hi = r["pooled_ci95"]
-        pooled = ("—" if math.isnan(r["pooled_success"]) else
-                  f"{100 * r['pooled_success']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
-                  f"(n {r['pooled_episodes']})")
+        pooled = _pooled_cell(r)
         mean = "—" if math.isnan(r["mean_success"]) else f"{100 * r['mean_success']:.1f} %"
         ret = "—" if math.isnan(r["mean_reward"]) else f"{r['mean_reward']:.2f}"
         lines.append(f"| {cfg} | {len(r['seeds'])} | {per} | {mean} | {pooled} | {ret} | "
@@ -429,11 +440,8 @@ def heldout_markdown(summary: Mapping[str, Any], rows: Sequence[Mapping[str, Any
              "| config | seeds | success per seed | pooled (95 % CI) |",
              "|---|---|---|---|"]
     for r in rows:
-        cfg = ", ".join(f"{k}={v}" for k, v in r["config"].items()) or "(base)"
+        cfg = _config_label(r["config"])
         per = " / ".join(f"{100 * x:.1f} %" for x in r["success"]) or "—"
-        lo, hi = r["pooled_ci95"]
-        pooled = ("—" if math.isnan(r["pooled_success"]) else
-                  f"{100 * r['pooled_success']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] "
-                  f"(n {r['pooled_episodes']})")
+        pooled = _pooled_cell(r)
         lines.append(f"| {cfg} | {len(r['seeds'])} | {per} | {pooled} |")
     return "\n".join(lines) + "\n"
